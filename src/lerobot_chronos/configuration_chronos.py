@@ -1,0 +1,250 @@
+"""Configuration of the Chronos policy.
+
+Defaults follow the paper (``shared/paper/chronos-paper.tex``, Method) and, where the paper gives no
+number, the public RMBench release of Chronos (token and SSM sizes, H, sigma_max, Kp, Kd, N, the loss
+weights, the AR(2) latent and the optimiser). Those defaults describe a 0.3B-parameter GPU model; the
+README shows the smaller settings used on a CPU.
+"""
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.configs.types import FeatureType
+from lerobot.optim import AdamWConfig, CosineDecayWithWarmupSchedulerConfig
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
+
+OBS_POINT_CLOUD = "observation.point_cloud"
+
+
+@PreTrainedConfig.register_subclass("chronos")
+@dataclass
+class ChronosConfig(PreTrainedConfig):
+    """Chronos: one state token per control step, a selective SSM over the whole episode, an IMLE
+    prior over action chunks refined by a second-order bridge.
+
+    Inputs (any combination, at least one): ``observation.state`` (proprioception p_t),
+    ``observation.environment_state`` (object poses), ``observation.images.*`` (one or more cameras,
+    through a frozen backbone), ``observation.point_cloud`` of shape (N, d_r) (trainable PointNet).
+    Output: ``action``.
+
+    Args:
+        max_episode_length: T, the longest episode a training sample may hold. Every training sample is
+            one whole episode from its first frame: the dataset returns the window ``range(-T, T)``
+            around the sampled frame and the policy keeps its un-padded span (see DESIGN.md).
+        chunk_size: H, the action chunk length (eq. expert_chunk).
+        n_action_steps: actions executed per generated chunk. With temporal ensembling it must be 1 and
+            a chunk is generated at every control step.
+        temporal_ensemble_coeff: weight exp(-coeff * i) of the i-th oldest chunk when averaging the
+            chunks that cover the current step (ACT's scheme); None executes the chunk as a queue.
+        token_dim: d, the size of the state token x_t and of the SSM (eq. state_token).
+        proprio_dim: width of rho_prop and of each modality descriptor g_t (eq. prop_feat).
+        vision_backbone: frozen image encoder E_img (eq. image_features).
+        pretrained_backbone_weights: torchvision weights enum for the ResNet, None for random init.
+        perception_chunk_size: C, frames per no-grad backbone call (eq. chunk_token_extract).
+        pointnet_dims: widths of the shared per-point MLP eta_pc (eq. point_local_feat).
+        ssm_layers, ssm_state_dim, ssm_expand, ssm_conv_width, ssm_head_dim: the Mamba-2 style stack.
+        ssm_scan_chunk_size: chunk length of the parallel (SSD) scan used in training.
+        condition_dim: size of c_t = Gamma(y_t, x_t) (eq. condition_mlp).
+        imle_samples: K candidates per condition (eq. imle_samples).
+        imle_distance: d(., .) of eq. imle_nearest, mean over the chunk in normalised action space.
+        generator_dim, generator_blocks: width and depth of the FiLM 1D-conv generator G.
+        bridge_hidden_dim: width of the acceleration field f_psi.
+        bridge_sigma_max: sigma_max of the quartic schedule (eq. quartic_sigma).
+        bridge_kp, bridge_kd: Kp, Kd of the target acceleration (eq. target_acc).
+        bridge_steps: N integration steps at inference (eq. symplectic_euler).
+        acc_loss_weight, bc_loss_weight: lambda_acc, lambda_bc of eq. total_loss.
+        latent_alpha, latent_theta: alpha, theta of the AR(2) latent (eq. latent_ar2).
+    """
+
+    # Episodes and action chunks.
+    max_episode_length: int = 500
+    chunk_size: int = 16
+    n_action_steps: int = 1
+    temporal_ensemble_coeff: float | None = 0.01
+
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.MEAN_STD,
+            "STATE": NormalizationMode.MEAN_STD,
+            "ENV": NormalizationMode.MEAN_STD,
+            "ACTION": NormalizationMode.MEAN_STD,
+        }
+    )
+
+    # State tokens.
+    token_dim: int = 1024
+    proprio_dim: int = 512
+    vision_backbone: Literal["resnet18"] = "resnet18"
+    pretrained_backbone_weights: str | None = "ResNet18_Weights.IMAGENET1K_V1"
+    perception_chunk_size: int = 64
+    pointnet_dims: tuple[int, ...] = (64, 128, 256, 512)
+
+    # Selective SSM.
+    ssm_layers: int = 6
+    ssm_state_dim: int = 256
+    ssm_expand: int = 2
+    ssm_conv_width: int = 4
+    ssm_head_dim: int = 64
+    ssm_scan_chunk_size: int = 64
+
+    # Condition and IMLE prior.
+    condition_dim: int = 1024
+    imle_samples: int = 5
+    imle_distance: Literal["l1", "l2"] = "l2"
+    generator_dim: int = 512
+    generator_blocks: int = 4
+
+    # Second-order bridge.
+    bridge_hidden_dim: int = 512
+    bridge_sigma_max: float = 0.03
+    bridge_kp: float = 4.0
+    bridge_kd: float = 4.0
+    bridge_steps: int = 5
+
+    # Loss.
+    acc_loss_weight: float = 0.1
+    bc_loss_weight: float = 1.0
+
+    # Temporally correlated latent at inference.
+    latent_alpha: float = 0.9
+    latent_theta: float = 0.1
+
+    # Optimiser and schedule presets.
+    optimizer_lr: float = 1.7e-4
+    optimizer_weight_decay: float = 1e-4
+    optimizer_grad_clip_norm: float = 1.0
+    scheduler_warmup_steps: int = 1000
+    scheduler_decay_steps: int = 100_000
+    scheduler_decay_lr: float = 1.7e-6
+
+    def __post_init__(self):
+        super().__post_init__()
+        positive_ints = {
+            "max_episode_length": self.max_episode_length,
+            "chunk_size": self.chunk_size,
+            "n_action_steps": self.n_action_steps,
+            "token_dim": self.token_dim,
+            "proprio_dim": self.proprio_dim,
+            "perception_chunk_size": self.perception_chunk_size,
+            "ssm_layers": self.ssm_layers,
+            "ssm_state_dim": self.ssm_state_dim,
+            "ssm_expand": self.ssm_expand,
+            "ssm_conv_width": self.ssm_conv_width,
+            "ssm_head_dim": self.ssm_head_dim,
+            "ssm_scan_chunk_size": self.ssm_scan_chunk_size,
+            "condition_dim": self.condition_dim,
+            "imle_samples": self.imle_samples,
+            "generator_dim": self.generator_dim,
+            "generator_blocks": self.generator_blocks,
+            "bridge_hidden_dim": self.bridge_hidden_dim,
+            "bridge_steps": self.bridge_steps,
+        }
+        for name, value in positive_ints.items():
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"`{name}` must be a positive integer, got {value!r}.")
+        if self.n_action_steps > self.chunk_size:
+            raise ValueError(
+                f"`n_action_steps` ({self.n_action_steps}) cannot exceed `chunk_size` ({self.chunk_size})."
+            )
+        if self.temporal_ensemble_coeff is not None and self.n_action_steps != 1:
+            raise ValueError(
+                "Temporal ensembling regenerates the chunk at every control step, so `n_action_steps` must "
+                f"be 1; got n_action_steps={self.n_action_steps}. Set temporal_ensemble_coeff=None to "
+                "execute chunks as a queue."
+            )
+        if (self.ssm_expand * self.token_dim) % self.ssm_head_dim != 0:
+            raise ValueError(
+                f"ssm_expand * token_dim ({self.ssm_expand * self.token_dim}) must be divisible by "
+                f"ssm_head_dim ({self.ssm_head_dim})."
+            )
+        if not self.pointnet_dims or any(d < 1 for d in self.pointnet_dims):
+            raise ValueError(f"`pointnet_dims` must be positive widths, got {self.pointnet_dims!r}.")
+        if not 0.0 <= self.bridge_sigma_max <= 1.0:
+            raise ValueError(f"`bridge_sigma_max` must lie in [0, 1] (normalised units), got {self.bridge_sigma_max}.")
+        for name, value in {"bridge_kp": self.bridge_kp, "bridge_kd": self.bridge_kd}.items():
+            if not 0.0 <= value <= 100.0:
+                raise ValueError(f"`{name}` must lie in [0, 100], got {value}.")
+        if not 0.0 <= self.latent_alpha < 1.0:
+            raise ValueError(f"`latent_alpha` must lie in [0, 1), got {self.latent_alpha}.")
+        if not 0.0 < self.latent_theta <= 3.14159265 / 2:
+            raise ValueError(f"`latent_theta` must lie in (0, pi/2], got {self.latent_theta}.")
+        if self.acc_loss_weight < 0 or self.bc_loss_weight < 0:
+            raise ValueError(
+                f"Loss weights must be non-negative, got acc={self.acc_loss_weight}, bc={self.bc_loss_weight}."
+            )
+
+    # --- Features -----------------------------------------------------------------------------------
+
+    @property
+    def point_cloud_feature(self):
+        return self.input_features.get(OBS_POINT_CLOUD) if self.input_features else None
+
+    def validate_features(self) -> None:
+        names = list(self.input_features or {})
+        if not (self.robot_state_feature or self.env_state_feature or self.image_features or self.point_cloud_feature):
+            raise ValueError(
+                f"Chronos needs at least one of `{OBS_STATE}`, `{OBS_ENV_STATE}`, `observation.images.*` or "
+                f"`{OBS_POINT_CLOUD}` among its input features; got {names}."
+            )
+        if self.action_feature is None:
+            raise ValueError(f"Chronos needs an `{ACTION}` output feature; got {list(self.output_features or {})}.")
+        if len(self.action_feature.shape) != 1:
+            raise ValueError(f"`{ACTION}` must be a vector, got shape {self.action_feature.shape}.")
+        for key, feature in self.image_features.items():
+            if len(feature.shape) != 3:
+                raise ValueError(f"Image feature `{key}` must have shape (C, H, W), got {feature.shape}.")
+        pc = self.point_cloud_feature
+        if pc is not None and len(pc.shape) != 2:
+            raise ValueError(f"`{OBS_POINT_CLOUD}` must have shape (num_points, point_dim), got {pc.shape}.")
+        for key, feature in (self.input_features or {}).items():
+            if feature.type in (FeatureType.STATE, FeatureType.ENV) and key != OBS_POINT_CLOUD:
+                if len(feature.shape) != 1:
+                    raise ValueError(f"`{key}` must be a vector, got shape {feature.shape}.")
+        unused = [
+            k
+            for k, f in (self.input_features or {}).items()
+            if k not in (OBS_STATE, OBS_ENV_STATE, OBS_POINT_CLOUD) and f.type is not FeatureType.VISUAL
+        ]
+        if unused:
+            raise ValueError(
+                f"Chronos does not know how to tokenize the input features {unused}; remove them from "
+                "`input_features` or rename them to one of the supported keys."
+            )
+
+    # --- Data windows: one whole episode per sample -------------------------------------------------
+
+    @property
+    def episode_window(self) -> list[int]:
+        """Frame offsets requested around the sampled frame: range(-T, T) always contains a whole
+        episode of length <= T with at least one pad before its first frame."""
+        return list(range(-self.max_episode_length, self.max_episode_length))
+
+    @property
+    def observation_delta_indices(self) -> list[int]:
+        return self.episode_window
+
+    @property
+    def action_delta_indices(self) -> list[int]:
+        return self.episode_window
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None
+
+    # --- Optimisation presets -----------------------------------------------------------------------
+
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(
+            lr=self.optimizer_lr,
+            weight_decay=self.optimizer_weight_decay,
+            grad_clip_norm=self.optimizer_grad_clip_norm,
+        )
+
+    def get_scheduler_preset(self) -> CosineDecayWithWarmupSchedulerConfig:
+        return CosineDecayWithWarmupSchedulerConfig(
+            num_warmup_steps=self.scheduler_warmup_steps,
+            num_decay_steps=self.scheduler_decay_steps,
+            peak_lr=self.optimizer_lr,
+            decay_lr=self.scheduler_decay_lr,
+        )

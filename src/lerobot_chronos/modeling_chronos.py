@@ -1,0 +1,311 @@
+"""Chronos policy (paper, eq. policy_factorization):
+
+    x_t = phi(o_t, p_t)                      tokens.py        (eq. state_token)
+    (h_t, y_t) = S(h_{t-1}, x_t)             ssm.py           (eq. ssm_recurrence_revised)
+    c_t = Gamma(y_t, x_t)                    HistoryCondition (eq. condition_mlp)
+    q_0 = G(z_t, c_t)                        imle.py          (eq. imle_generator)
+    q_hat = B(q_0, x_t)                      bridge.py        (eq. symplectic_euler)
+
+Training: every sample is one whole episode (see ``episodes_from_windows``); the loss of eq. total_loss is
+taken at every valid step and back-propagated through the whole SSM graph (eq. full_temporal_gradient).
+Deployment: the policy keeps, per batch row, the SSM caches, the AR(2) latent (eq. latent_ar2) and the
+action queue or temporal ensemble, steps one token per control step and rebuilds all of it in ``reset()``.
+"""
+
+from collections import deque
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
+from safetensors.torch import load_file
+from torch import Tensor, nn
+
+from lerobot_chronos.bridge import AccelerationField, integrate_bridge, noisy_bridge_state, target_acceleration
+from lerobot_chronos.configuration_chronos import OBS_POINT_CLOUD, ChronosConfig
+from lerobot_chronos.imle import ChunkGenerator, nearest_candidate, sample_candidates
+from lerobot_chronos.latent import LatentState, init_latent, latent_ar2_step
+from lerobot_chronos.ssm import SelectiveSSM, SSMCache
+from lerobot_chronos.tokens import StateTokenizer
+
+ACTION_IS_PAD = f"{ACTION}_is_pad"
+_HUB_KWARGS = ("force_download", "resume_download", "proxies", "token", "cache_dir", "local_files_only", "revision")
+
+
+def episodes_from_windows(
+    batch: dict[str, Tensor], keys: list[str], max_episode_length: int
+) -> tuple[dict[str, Tensor], Tensor, Tensor]:
+    """Shift each sample's whole episode to t = 0.
+
+    The dataset returns, for every key, the window ``range(-T, T)`` around a sampled frame (the config's
+    delta indices) with ``action_is_pad`` marking frames outside the episode. An episode of length L <= T
+    occupies a contiguous un-padded span that starts after at least one pad; we gather that span.
+
+    Returns:
+        observations: key -> (B, T, ...), frame t of the episode at index t (padded past L).
+        actions: (B, T, A).
+        valid: (B, T) bool, True for t < L.
+    """
+    if ACTION_IS_PAD not in batch:
+        raise ValueError(
+            f"Chronos trains on whole episodes: the batch needs `{ACTION_IS_PAD}` from the dataset's episode "
+            "window (delta indices range(-T, T)). Build the dataset with this config's delta indices."
+        )
+    is_pad = batch[ACTION_IS_PAD].bool()  # (B, 2T)
+    window = 2 * max_episode_length
+    if is_pad.shape[1] != window:
+        raise ValueError(f"Expected an episode window of {window} frames, got {is_pad.shape[1]}.")
+    first = (~is_pad).int().argmax(dim=1)  # (B,) index of the episode's first frame in the window
+    if bool((first == 0).any()):
+        raise ValueError(
+            f"An episode is longer than max_episode_length={max_episode_length}: its first frame lies outside "
+            "the window. Raise --policy.max_episode_length to at least the longest episode."
+        )
+    lengths = (~is_pad).sum(dim=1)  # (B,)
+    t = torch.arange(max_episode_length, device=is_pad.device)
+    index = first[:, None] + t[None]  # (B, T) window index of episode frame t
+    valid = t[None] < lengths[:, None]  # (B, T)
+
+    def gather(x: Tensor) -> Tensor:
+        idx = index.view(*index.shape, *([1] * (x.dim() - 2))).expand(-1, -1, *x.shape[2:])
+        return torch.gather(x, 1, idx)  # (B, T, ...)
+
+    observations = {k: gather(batch[k]) for k in keys}
+    return observations, gather(batch[ACTION]), valid
+
+
+def action_chunks(actions: Tensor, valid: Tensor, horizon: int) -> Tensor:
+    """q*_t = [a_t, ..., a_{t+H-1}] (eq. expert_chunk) for every t: (B, T, A) -> (B, T, H, A).
+
+    Rule past the episode end: the chunk is padded with the episode's last action (the expert holds its
+    final command), so every chunk is a full, valid target and no chunk-level mask is needed.
+    """
+    last = valid.sum(dim=1).clamp(min=1) - 1  # (B,)
+    t = torch.arange(actions.shape[1], device=actions.device)
+    j = torch.arange(horizon, device=actions.device)
+    index = torch.minimum(t[:, None] + j[None], last[:, None, None])  # (B, T, H)
+    return torch.gather(actions, 1, index.flatten(1)[..., None].expand(-1, -1, actions.shape[-1])).unflatten(
+        1, (actions.shape[1], horizon)
+    )  # (B, T, H, A)
+
+
+class HistoryCondition(nn.Module):
+    """Gamma_omega of eq. condition_mlp: c_t = LN(W_c [y_t ; x_t] + b_c)."""
+
+    def __init__(self, token_dim: int, condition_dim: int):
+        super().__init__()
+        self.proj = nn.Linear(2 * token_dim, condition_dim)
+        self.norm = nn.LayerNorm(condition_dim)
+
+    def forward(self, y: Tensor, x: Tensor) -> Tensor:
+        return self.norm(self.proj(torch.cat([y, x], dim=-1)))
+
+
+class ChronosModel(nn.Module):
+    """The network of eq. policy_factorization; all tensors are in normalised units."""
+
+    def __init__(self, config: ChronosConfig):
+        super().__init__()
+        self.config = config
+        action_dim = config.action_feature.shape[0]
+        pc = config.point_cloud_feature
+        self.tokenizer = StateTokenizer(
+            state_key=OBS_STATE,
+            env_state_key=OBS_ENV_STATE,
+            point_cloud_key=OBS_POINT_CLOUD,
+            state_dim=config.robot_state_feature.shape[0] if config.robot_state_feature else None,
+            env_state_dim=config.env_state_feature.shape[0] if config.env_state_feature else None,
+            image_keys=list(config.image_features),
+            point_cloud_shape=tuple(pc.shape) if pc else None,
+            token_dim=config.token_dim,
+            descriptor_dim=config.proprio_dim,
+            backbone_weights=config.pretrained_backbone_weights,
+            perception_chunk_size=config.perception_chunk_size,
+            pointnet_widths=tuple(config.pointnet_dims),
+        )
+        self.ssm = SelectiveSSM(
+            d_model=config.token_dim,
+            n_layers=config.ssm_layers,
+            d_state=config.ssm_state_dim,
+            expand=config.ssm_expand,
+            d_conv=config.ssm_conv_width,
+            head_dim=config.ssm_head_dim,
+            chunk_size=config.ssm_scan_chunk_size,
+        )
+        self.condition = HistoryCondition(config.token_dim, config.condition_dim)
+        self.generator = ChunkGenerator(
+            action_dim, config.chunk_size, config.condition_dim, config.generator_dim, config.generator_blocks
+        )
+        self.field = AccelerationField(action_dim, config.chunk_size, config.token_dim, config.bridge_hidden_dim)
+
+    def refine(self, q0: Tensor, x: Tensor) -> Tensor:
+        """B_psi(q_0, x_t): integrate the learned acceleration field from (q_0, v=0) (eq. symplectic_euler)."""
+        return integrate_bridge(lambda q, v, s: self.field(q, v, s, x), q0, self.config.bridge_steps)
+
+    def loss(self, observations: dict[str, Tensor], chunks: Tensor, valid: Tensor) -> tuple[Tensor, dict]:
+        """Eq. total_loss summed over every valid step of every episode (eq. trajectory_loss_sum), averaged.
+
+        observations: key -> (B, T, ...); chunks: (B, T, H, A) expert chunks q*_t; valid: (B, T).
+        """
+        cfg = self.config
+        x = self.tokenizer(observations)  # (B, T, d)
+        y = self.ssm(x)  # (B, T, d), causal: padded steps after L do not reach valid outputs
+        c = self.condition(y, x)  # (B, T, d_c)
+        x_v, c_v, q_star = x[valid], c[valid], chunks[valid]  # (n, d), (n, d_c), (n, H, A)
+
+        candidates = sample_candidates(self.generator, c_v, cfg.imle_samples)  # (n, K, H, A)  eq. imle_samples
+        _, q0, imle_distance = nearest_candidate(candidates, q_star, metric=cfg.imle_distance)  # eq. imle_nearest
+        loss_imle = imle_distance.mean()  # eq. imle_objective_nearest
+
+        # Bridge from the chosen prior (eq. noisy_bridge, target_acc, acc_loss). q_0 is detached: the bridge
+        # refines the prior, it does not train the generator.
+        q0 = q0.detach()
+        s = torch.rand(q0.shape[0], device=q0.device, dtype=q0.dtype)
+        noise = torch.randn_like(q0)
+        q_s, v_s = noisy_bridge_state(q0, q_star, s, noise, cfg.bridge_sigma_max)
+        a_target = target_acceleration(q_s, v_s, s, q0, q_star, cfg.bridge_kp, cfg.bridge_kd)
+        loss_acc = F.mse_loss(self.field(q_s, v_s, s, x_v), a_target)
+
+        # L_BC of eq. bc_loss on the integrated chunk q_hat. Deviation: the integration starts from the first
+        # candidate, an unselected draw of G like the single sample used at deployment, not from the nearest
+        # one (which is unknowable at deployment); detached so BC cannot collapse the generator's modes.
+        q_hat = self.refine(candidates[:, 0].detach(), x_v)
+        loss_bc = F.l1_loss(q_hat, q_star)
+
+        total = loss_imle + cfg.acc_loss_weight * loss_acc + cfg.bc_loss_weight * loss_bc
+        info = {"loss_imle": loss_imle.item(), "loss_acc": loss_acc.item(), "loss_bc": loss_bc.item()}
+        return total, info
+
+
+class ChronosPolicy(PreTrainedPolicy):
+    """LeRobot policy wrapper: whole-episode training, one-token-per-step deployment."""
+
+    config_class = ChronosConfig
+    name = "chronos"
+
+    def __init__(self, config: ChronosConfig, dataset_stats=None, **kwargs):
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        self.model = ChronosModel(config)
+        self.reset()
+
+    # --- LeRobot API ---------------------------------------------------------------------------------
+
+    def get_optim_params(self):
+        return [p for p in self.parameters() if p.requires_grad]
+
+    def reset(self):
+        """Clear every piece of rollout state: SSM caches, AR(2) latent, action queue / ensemble."""
+        self._caches: list[SSMCache] | None = None
+        self._latent: LatentState | None = None
+        self._batch_size: int | None = None
+        self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
+        self._ensembler = (
+            ACTTemporalEnsembler(self.config.temporal_ensemble_coeff, self.config.chunk_size)
+            if self.config.temporal_ensemble_coeff is not None
+            else None
+        )
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        keys = self._input_keys()
+        self._check_inputs(batch, keys, leading_dims=2)
+        observations, actions, valid = episodes_from_windows(batch, keys, self.config.max_episode_length)
+        chunks = action_chunks(actions, valid, self.config.chunk_size)
+        return self.model.loss(observations, chunks, valid)
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
+        """Consume this control step's observation (advancing the SSM and the latent) and return the refined
+        chunk q_hat (B, H, A). ``noise`` replaces the AR(2) innovation epsilon_t (eq. latent_ar2)."""
+        x, y = self._observe(batch)
+        return self._generate(x, y, noise)
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
+        """One control step (alg. inference): the SSM always consumes the observation; a new chunk is generated
+        every step (temporal ensembling) or when the queue of n_action_steps actions is empty."""
+        x, y = self._observe(batch)
+        if self._ensembler is not None:
+            return self._ensembler.update(self._generate(x, y, noise))
+        if not self._action_queue:
+            chunk = self._generate(x, y, noise)  # (B, H, A)
+            self._action_queue.extend(chunk[:, : self.config.n_action_steps].transpose(0, 1))
+        return self._action_queue.popleft()
+
+    # --- Deployment internals --------------------------------------------------------------------------
+
+    def _observe(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """x_t = phi(o_t, p_t) and (h_t, y_t) = S.step(h_{t-1}, x_t) for one control step."""
+        keys = self._input_keys()
+        self._check_inputs(batch, keys, leading_dims=1)
+        batch_size = batch[keys[0]].shape[0]
+        if self._caches is None:
+            self._batch_size = batch_size
+            self._caches = self.model.ssm.alloc(batch_size, device=batch[keys[0]].device)
+        elif batch_size != self._batch_size:
+            raise ValueError(
+                f"Batch size changed from {self._batch_size} to {batch_size} during a rollout; call reset() "
+                "before starting new episodes."
+            )
+        x = self.model.tokenizer({k: batch[k][:, None] for k in keys})[:, 0]  # (B, d)
+        y, self._caches = self.model.ssm.step(x, self._caches)  # (B, d)
+        return x, y
+
+    def _generate(self, x: Tensor, y: Tensor, noise: Tensor | None) -> Tensor:
+        """q_0 = G(z_t, Gamma(y_t, x_t)) with the AR(2) latent, then the bridge (eq. inference_q0_ar2)."""
+        shape = (x.shape[0], self.config.chunk_size, self.config.action_feature.shape[0])
+        if self._latent is None:
+            self._latent = init_latent(shape, device=x.device, dtype=x.dtype)
+        self._latent = latent_ar2_step(self._latent, self.config.latent_alpha, self.config.latent_theta, noise=noise)
+        q0 = self.model.generator(self._latent.z, self.model.condition(y, x))  # (B, H, A)
+        return self.model.refine(q0, x)
+
+    # --- Input checks -------------------------------------------------------------------------------------
+
+    def _input_keys(self) -> list[str]:
+        return list(self.config.input_features)
+
+    def _check_inputs(self, batch: dict[str, Tensor], keys: list[str], leading_dims: int) -> None:
+        """Clear errors instead of silent wrong answers: missing keys, wrong shapes, NaN/inf."""
+        missing = [k for k in keys if k not in batch]
+        if missing:
+            raise KeyError(f"Chronos expects the input features {missing}; the batch has {sorted(batch)}.")
+        for key in keys:
+            value, expected = batch[key], tuple(self.config.input_features[key].shape)
+            if value.dim() != leading_dims + len(expected) or tuple(value.shape[leading_dims:]) != expected:
+                layout = "(B, T, ...)" if leading_dims == 2 else "(B, ...)"
+                raise ValueError(
+                    f"`{key}` has shape {tuple(value.shape)}; expected {layout} with trailing shape {expected}."
+                )
+            if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+                raise ValueError(f"`{key}` contains NaN or inf values.")
+
+    # --- Checkpoints ---------------------------------------------------------------------------------------
+
+    @classmethod
+    def _load_as_safetensor(cls, model, model_file: str, map_location: str, strict: bool):
+        """Load every weight or fail: LeRobot's default is strict=False, which only logs mismatches."""
+        state = load_file(model_file, device=str(map_location) if map_location else "cpu")
+        expected = model.state_dict()
+        missing = sorted(set(expected) - set(state))
+        unexpected = sorted(set(state) - set(expected))
+        wrong_shape = sorted(k for k in set(expected) & set(state) if expected[k].shape != state[k].shape)
+        if missing or unexpected or wrong_shape:
+            raise RuntimeError(
+                f"Checkpoint {Path(model_file).name} does not match its config: missing={missing[:10]} "
+                f"unexpected={unexpected[:10]} wrong_shape={[(k, tuple(state[k].shape), tuple(expected[k].shape)) for k in wrong_shape[:10]]}"
+            )
+        model.load_state_dict(state, strict=True)
+        return model
+
+    @classmethod
+    def from_pretrained(cls, pretrained_name_or_path, *, config: ChronosConfig | None = None, **kwargs):
+        """As LeRobot's, but the frozen backbone is not re-downloaded: its weights are in the checkpoint."""
+        if config is None:
+            hub_kwargs = {k: kwargs[k] for k in _HUB_KWARGS if k in kwargs}
+            config = ChronosConfig.from_pretrained(pretrained_name_or_path, **hub_kwargs)
+        config.pretrained_backbone_weights = None
+        return super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
