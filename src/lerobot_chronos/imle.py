@@ -1,0 +1,141 @@
+"""IMLE coarse multimodal action prior (paper: "Coarse multimodal action prior").
+
+Glossary (code name -> paper symbol):
+    z                   latent z_t ~ N(0, I), one per chunk entry, shape (B, H, A) or (B, K, H, A)
+    cond                IMLE condition c_t = Gamma_omega(y_t, x_t), shape (B, cond_dim)   (eq. imle_condition)
+    generator           G_phi(z, c)                                                      (eq. imle_generator)
+    candidates          q~_t^(1..K), shape (B, K, H, A)                                    (eq. imle_samples)
+    index, nearest      k* and q_0 = q~_t^(k*)                                             (eq. imle_nearest)
+    distance            d(q~_t^(k*), q_t*), the per-sample IMLE loss            (eq. imle_objective_nearest)
+    H, A, K             chunk horizon H, action dimension d_a, number of samples K
+"""
+
+from typing import Literal
+
+import torch
+from torch import Tensor, nn
+
+
+class ConditionalResidualBlock1d(nn.Module):
+    """Conv residual block over the horizon with FiLM conditioning (after Diffusion Policy's block).
+
+    x + Mish(GN(Conv(FiLM(Mish(GN(Conv(x))), cond))))), where FiLM(h, c) = (1 + scale(c)) h + shift(c),
+    so the modulation starts near the identity. Channels are kept; kernel_size must be odd.
+    """
+
+    def __init__(self, channels: int, cond_dim: int, kernel_size: int = 5, n_groups: int = 8):
+        super().__init__()
+        if kernel_size % 2 != 1:
+            raise ValueError(f"kernel_size must be odd, got {kernel_size!r}.")
+        if channels % n_groups != 0:
+            raise ValueError(f"channels ({channels!r}) must be divisible by n_groups ({n_groups!r}).")
+        padding = kernel_size // 2
+        self.conv1 = nn.Conv1d(channels, channels, kernel_size, padding=padding)
+        self.norm1 = nn.GroupNorm(n_groups, channels)
+        self.film = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * channels))
+        self.conv2 = nn.Conv1d(channels, channels, kernel_size, padding=padding)
+        self.norm2 = nn.GroupNorm(n_groups, channels)
+        self.act = nn.Mish()
+
+    def forward(self, x: Tensor, cond: Tensor) -> Tensor:
+        """x (B, C, H), cond (B, cond_dim) -> (B, C, H)."""
+        h = self.act(self.norm1(self.conv1(x)))  # (B, C, H)
+        scale, shift = self.film(cond).chunk(2, dim=-1)  # 2 x (B, C)
+        h = (1.0 + scale[:, :, None]) * h + shift[:, :, None]  # (B, C, H)
+        h = self.act(self.norm2(self.conv2(h)))  # (B, C, H)
+        return x + h
+
+
+class ChunkGenerator(nn.Module):
+    """G_phi(z, c): maps a latent chunk and the IMLE condition to an action chunk (eq. imle_generator).
+
+    1x1 conv lift of z to hidden_dim channels + learned position-in-chunk embedding, n_blocks
+    FiLM-conditioned conv residual blocks over the horizon, 1x1 conv back to action_dim.
+    The latent has the chunk's shape (H, A), as in the reference code.
+    """
+
+    def __init__(self, action_dim: int, horizon: int, cond_dim: int, hidden_dim: int, n_blocks: int):
+        super().__init__()
+        sizes = (("action_dim", action_dim), ("horizon", horizon), ("cond_dim", cond_dim), ("n_blocks", n_blocks))
+        for name, value in sizes:
+            if value < 1:
+                raise ValueError(f"{name} must be >= 1, got {value!r}.")
+        if hidden_dim < 8 or hidden_dim % 8 != 0:
+            raise ValueError(f"hidden_dim must be a positive multiple of 8 (GroupNorm groups), got {hidden_dim!r}.")
+        self.action_dim = action_dim
+        self.horizon = horizon
+        self.cond_dim = cond_dim
+
+        self.lift = nn.Conv1d(action_dim, hidden_dim, 1)
+        self.position = nn.Parameter(torch.zeros(hidden_dim, horizon))
+        self.blocks = nn.ModuleList([ConditionalResidualBlock1d(hidden_dim, cond_dim) for _ in range(n_blocks)])
+        self.head = nn.Conv1d(hidden_dim, action_dim, 1)
+        nn.init.normal_(self.position, std=0.02)
+
+    def forward(self, z: Tensor, c: Tensor) -> Tensor:
+        """z (B, H, A) or (B, K, H, A), c (B, cond_dim) -> chunks of z's shape; c is shared over K."""
+        if z.dim() not in (3, 4) or z.shape[-2:] != (self.horizon, self.action_dim):
+            raise ValueError(
+                f"z must have shape (B, {self.horizon}, {self.action_dim}) or (B, K, {self.horizon}, "
+                f"{self.action_dim}), got {tuple(z.shape)}."
+            )
+        if c.shape != (z.shape[0], self.cond_dim):
+            raise ValueError(f"c must have shape ({z.shape[0]}, {self.cond_dim}), got {tuple(c.shape)}.")
+        lead = z.shape[:-2]  # (B,) or (B, K)
+        if z.dim() == 4:
+            c = c.repeat_interleave(z.shape[1], dim=0)  # (B*K, cond_dim), sample-major like z's reshape
+        z = z.reshape(-1, self.horizon, self.action_dim)  # (B or B*K, H, A)
+
+        h = self.lift(z.transpose(1, 2)) + self.position[None]  # (B', hidden, H)
+        for block in self.blocks:
+            h = block(h, c)  # (B', hidden, H)
+        out = self.head(h).transpose(1, 2)  # (B', H, A)
+        return out.reshape(*lead, self.horizon, self.action_dim)  # z's shape
+
+
+def sample_candidates(
+    generator: ChunkGenerator,
+    cond: Tensor,
+    k: int,
+    generator_rng: torch.Generator | None = None,
+    noise: Tensor | None = None,
+) -> Tensor:
+    """K candidates q~^(k) = G_phi(z^(k), c), z^(k) i.i.d. N(0, I) (eq. imle_samples).
+
+    cond (B, cond_dim) -> (B, K, H, A). `noise` (B, K, H, A) replaces the draw; otherwise it is
+    drawn with `generator_rng` (a torch.Generator on cond's device) for reproducibility.
+    Raises ValueError if k < 1 or noise has the wrong shape.
+    """
+    if not isinstance(k, int) or k < 1:
+        raise ValueError(f"k (the number of IMLE samples) must be an integer >= 1, got {k!r}.")
+    shape = (cond.shape[0], k, generator.horizon, generator.action_dim)  # (B, K, H, A)
+    if noise is None:
+        noise = torch.randn(shape, generator=generator_rng, device=cond.device, dtype=cond.dtype)
+    elif tuple(noise.shape) != shape:
+        raise ValueError(f"noise must have shape {shape}, got {tuple(noise.shape)}.")
+    return generator(noise, cond)
+
+
+def nearest_candidate(
+    candidates: Tensor, target: Tensor, metric: Literal["l1", "l2"] = "l2"
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Nearest candidate to the expert chunk (eq. imle_nearest) and its distance (eq. imle_objective_nearest).
+
+    candidates (B, K, H, A), target (B, H, A) -> index k* (B,), nearest q_0 (B, H, A), distance (B,).
+    d is the mean over chunk entries of |.| ("l1") or (.)^2 ("l2"). The argmin carries no gradient;
+    distance and nearest keep the gradient to the chosen candidate only (the others get zero).
+    The caller detaches q_0 before the bridge if wanted.
+    """
+    if metric not in ("l1", "l2"):
+        raise ValueError(f"metric must be 'l1' or 'l2', got {metric!r}.")
+    if candidates.dim() != 4 or target.shape != candidates.shape[:1] + candidates.shape[2:]:
+        raise ValueError(
+            f"candidates must be (B, K, H, A) and target (B, H, A), "
+            f"got {tuple(candidates.shape)} and {tuple(target.shape)}."
+        )
+    diff = candidates - target[:, None]  # (B, K, H, A)
+    per_entry = diff.abs() if metric == "l1" else diff.square()  # (B, K, H, A)
+    distances = per_entry.flatten(2).mean(dim=-1)  # (B, K)
+    index = distances.detach().argmin(dim=1)  # (B,)
+    rows = torch.arange(candidates.shape[0], device=candidates.device)  # (B,)
+    return index, candidates[rows, index], distances[rows, index]

@@ -1,0 +1,344 @@
+"""Scripted ALOHA demonstrations: waypoint experts in the end-effector scene, replayed in joint space.
+
+The recipe is ACT's (Zhao et al., 2023, sim data collection), rebuilt on gym-aloha's MJCF files
+and dm_control:
+
+1. ``run_expert``: the task's mocap scene is reset from ``task.sample_object_poses(seed)``; the
+   mocap bodies start where the welds already hold the grippers. ``task.plan`` turns that initial
+   state into waypoints per arm, and ``ScriptedExpert`` interpolates them into one 16-d mocap
+   command per control step (positions and gripper linearly, orientations by slerp). After every
+   step the 14 joint positions are recorded, with the two gripper entries replaced by the
+   commanded normalised opening (the fingers' measured positions lag and saturate on contact).
+2. ``replay``: the joint trajectory is replayed as position targets in the task's joint-space
+   scene, from the same object poses. Frame ``t`` pairs the state before step ``t`` with the
+   target for step ``t``, which is the joint configuration the expert reached after its own step
+   ``t`` (ACT pairs it with the configuration before the step, one control step behind).
+3. ``scripted_episode`` runs both; an episode is kept only if the replay's reward reaches
+   ``task.max_reward``, which is what ``lerobot-eval`` counts as a success.
+
+Both phases read the physics directly; nothing is rendered here (``replay`` keeps ``qpos`` per
+frame, from which ``rendering.CameraRig`` renders images exactly, after the fact).
+
+MuJoCo 3 fix: gym-aloha's welds were tuned for MuJoCo 2.3.7 and under 3.x no longer hold the
+grippers' orientation; ``load_mocap_physics`` sets their torque scale to ``WELD_TORQUESCALE``.
+
+Adding a task (see ``aloha_tasks``): give it MJCF scenes, an object-pose sampler, a ``plan``
+(initial state -> waypoints) and a ``make_reward``; nothing in this module changes. Check it
+with ``scripted_episode(task, seed).success`` over a range of seeds.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+from importlib.resources.abc import Traversable
+from typing import NamedTuple
+
+import mujoco as mj
+import numpy as np
+from dm_control import mujoco
+from dm_control.rl import control
+from dm_control.suite import base
+from gym_aloha.constants import (
+    DT,
+    PUPPET_GRIPPER_POSITION_CLOSE,
+    START_ARM_POSE,
+    normalize_puppet_gripper_position,
+    unnormalize_puppet_gripper_position,
+)
+
+from lerobot_chronos.sim.aloha_tasks import GYM_ALOHA_ASSETS, AlohaTask, InitialState, RewardFn, Waypoint
+
+ARM_QPOS = 16  # qpos[:16]: per arm 6 joints + 2 fingers; the objects' free joints follow
+WELD_TORQUESCALE = 5.0  # restores the welds' hold on orientation under MuJoCo 3 (1.0 in the XML)
+
+# ---------------------------------------------------------------------------------------------
+# Scenes.
+
+
+@functools.cache
+def _asset_files(assets: Traversable) -> dict[str, bytes]:
+    return {f.name: f.read_bytes() for f in assets.iterdir() if f.is_file()}
+
+
+def load_physics(scene: Traversable, assets: Traversable = GYM_ALOHA_ASSETS) -> mujoco.Physics:
+    """Compile an MJCF resource; its includes and meshes are looked up by file name in ``assets``."""
+    return mujoco.Physics.from_xml_string(scene.read_text(), assets=_asset_files(assets))
+
+
+def load_mocap_physics(scene: Traversable, assets: Traversable = GYM_ALOHA_ASSETS) -> mujoco.Physics:
+    """``load_physics`` for an end-effector scene, with the welds' torque scale set for MuJoCo 3."""
+    physics = load_physics(scene, assets)
+    welds = physics.model.eq_type == mj.mjtEq.mjEQ_WELD
+    if not welds.any():
+        raise ValueError("An end-effector scene needs mocap welds; this one has none.")
+    physics.model.eq_data[welds, 10] = WELD_TORQUESCALE  # eq_data = anchor(3), relpose(7), torquescale
+    return physics
+
+
+def joint_state(physics) -> np.ndarray:
+    """The 14-d ALOHA state: 6 joint angles and the normalised gripper opening, left arm then right."""
+    qpos = physics.data.qpos
+    return np.concatenate(
+        [
+            qpos[0:6],
+            [normalize_puppet_gripper_position(qpos[6])],
+            qpos[8:14],
+            [normalize_puppet_gripper_position(qpos[14])],
+        ]
+    )
+
+
+def env_state(physics) -> np.ndarray:
+    """``observation.environment_state``: the objects' free-joint poses."""
+    return physics.data.qpos[ARM_QPOS:].copy()
+
+
+def joint_command_to_ctrl(action: np.ndarray) -> np.ndarray:
+    """14-d joint command (normalised grippers) -> the 16 position actuators (two fingers per gripper)."""
+    left_grip = unnormalize_puppet_gripper_position(action[6])
+    right_grip = unnormalize_puppet_gripper_position(action[13])
+    return np.concatenate([action[0:6], [left_grip, -left_grip], action[7:13], [right_grip, -right_grip]])
+
+
+# ---------------------------------------------------------------------------------------------
+# dm_control tasks. gym-aloha's own task classes read the object poses from a module-level global
+# and render three 480x640 cameras on every step; these take the poses explicitly and render
+# nothing. Observations are read from the physics by the callers.
+
+
+class _BimanualTask(base.Task):
+    def __init__(self, task: AlohaTask):
+        super().__init__()
+        self.spec = task
+        self._object_poses: np.ndarray | None = None
+        self._reward: RewardFn | None = None
+
+    def set_object_poses(self, poses: np.ndarray) -> None:
+        """Object poses for the next reset (``qpos[16:]``)."""
+        poses = np.asarray(poses, dtype=np.float64)
+        if poses.shape != (self.spec.env_state_dim,):
+            raise ValueError(
+                f"Task {self.spec.name!r} expects object poses of shape ({self.spec.env_state_dim},), "
+                f"got {poses.shape}."
+            )
+        self._object_poses = poses
+
+    def _place(self, physics) -> None:
+        if self._object_poses is None:
+            raise RuntimeError("Call set_object_poses() before resetting the environment.")
+        if physics.model.nq != ARM_QPOS + self.spec.env_state_dim:
+            raise ValueError(
+                f"Scene of task {self.spec.name!r} has nq={physics.model.nq}, expected "
+                f"{ARM_QPOS} + 7 x {len(self.spec.objects)} objects."
+            )
+        physics.data.qpos[:ARM_QPOS] = START_ARM_POSE
+        physics.data.qpos[ARM_QPOS:] = self._object_poses
+        self._reward = self.spec.make_reward(self._object_poses.copy())
+
+    def get_observation(self, physics):
+        return {}
+
+    def get_reward(self, physics) -> float:
+        return float(self._reward(physics))
+
+
+class JointSpaceTask(_BimanualTask):
+    """Action: 14-d joint position targets with normalised grippers (gym-aloha's joint-space tasks)."""
+
+    def initialize_episode(self, physics):
+        self._place(physics)
+        physics.data.ctrl[:] = START_ARM_POSE
+        super().initialize_episode(physics)
+
+    def before_step(self, action, physics):
+        physics.set_control(joint_command_to_ctrl(np.asarray(action, dtype=np.float64)))
+
+
+class MocapTask(_BimanualTask):
+    """Action: per arm mocap position (3), quaternion (4) and normalised gripper (1); 16-d."""
+
+    def initialize_episode(self, physics):
+        self._place(physics)
+        physics.forward()
+        # Start each mocap body where its weld already holds the gripper, so nothing jumps at t=0.
+        model, data = physics.model, physics.data
+        for eq in np.flatnonzero(model.eq_type == mj.mjtEq.mjEQ_WELD):
+            mocap_body, gripper_body = model.eq_obj1id[eq], model.eq_obj2id[eq]
+            inv_pos, inv_quat = np.zeros(3), np.zeros(4)
+            mj.mju_negPose(inv_pos, inv_quat, model.eq_data[eq, 3:6], model.eq_data[eq, 6:10])
+            pos, quat = np.zeros(3), np.zeros(4)
+            mj.mju_mulPose(pos, quat, data.xpos[gripper_body], data.xquat[gripper_body], inv_pos, inv_quat)
+            mocap = model.body_mocapid[mocap_body]
+            data.mocap_pos[mocap] = pos
+            data.mocap_quat[mocap] = quat
+        closed = PUPPET_GRIPPER_POSITION_CLOSE
+        data.ctrl[:] = [closed, -closed, closed, -closed]
+        super().initialize_episode(physics)
+
+    def before_step(self, action, physics):
+        action = np.asarray(action, dtype=np.float64)
+        for arm, command in enumerate((action[:8], action[8:])):
+            physics.data.mocap_pos[arm] = command[:3]
+            physics.data.mocap_quat[arm] = command[3:7]
+        left, right = unnormalize_puppet_gripper_position(action[7]), unnormalize_puppet_gripper_position(action[15])
+        physics.data.ctrl[:] = [left, -left, right, -right]
+
+    def initial_state(self, physics) -> InitialState:
+        data = physics.data
+        left = np.concatenate([data.mocap_pos[0], data.mocap_quat[0]])
+        right = np.concatenate([data.mocap_pos[1], data.mocap_quat[1]])
+        return InitialState(left=left, right=right, objects=env_state(physics))
+
+
+def joint_environment(task: AlohaTask) -> control.Environment:
+    """The joint-space simulation of ``task`` at 50 Hz; call ``env.task.set_object_poses`` before ``reset``."""
+    return control.Environment(load_physics(task.joint_scene), JointSpaceTask(task), control_timestep=DT)
+
+
+def mocap_environment(task: AlohaTask) -> control.Environment:
+    """The end-effector simulation of ``task`` at 50 Hz; call ``env.task.set_object_poses`` before ``reset``."""
+    return control.Environment(load_mocap_physics(task.mocap_scene), MocapTask(task), control_timestep=DT)
+
+
+# ---------------------------------------------------------------------------------------------
+# Waypoint interpolation.
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, fraction: float) -> np.ndarray:
+    """Spherical linear interpolation of unit quaternions along the shorter arc; 0 -> q0, 1 -> q1."""
+    q0 = q0 / np.linalg.norm(q0)
+    q1 = q1 / np.linalg.norm(q1)
+    cos = float(np.dot(q0, q1))
+    if cos < 0.0:  # q and -q are the same rotation: take the shorter way round
+        q1, cos = -q1, -cos
+    if cos > 1.0 - 1e-9:
+        q = q0 + fraction * (q1 - q0)
+        return q / np.linalg.norm(q)
+    angle = np.arccos(cos)
+    return (np.sin((1.0 - fraction) * angle) * q0 + np.sin(fraction * angle) * q1) / np.sin(angle)
+
+
+def interpolate(waypoints: Sequence[Waypoint], t: float) -> np.ndarray:
+    """One arm's command at step ``t``: (xyz, quat, gripper), 8-d; held at the last waypoint after it."""
+    if t >= waypoints[-1].t:
+        last = waypoints[-1]
+        return np.concatenate([last.xyz, last.quat / np.linalg.norm(last.quat), [last.gripper]])
+    nxt = next(i for i, wp in enumerate(waypoints) if wp.t > t)
+    a, b = waypoints[nxt - 1], waypoints[nxt]
+    f = (t - a.t) / (b.t - a.t)
+    xyz = a.xyz + f * (b.xyz - a.xyz)
+    gripper = a.gripper + f * (b.gripper - a.gripper)
+    return np.concatenate([xyz, slerp(a.quat, b.quat, f), [gripper]])
+
+
+def check_waypoints(waypoints: Sequence[Waypoint], arm: str) -> None:
+    times = [wp.t for wp in waypoints]
+    if not waypoints or times[0] != 0:
+        raise ValueError(f"The {arm} arm's waypoints must start at t=0, got times {times}.")
+    if any(b <= a for a, b in zip(times, times[1:], strict=False)):
+        raise ValueError(f"The {arm} arm's waypoint times must increase strictly, got {times}.")
+    for wp in waypoints:
+        if np.shape(wp.xyz) != (3,) or np.shape(wp.quat) != (4,):
+            raise ValueError(f"Waypoint at t={wp.t} of the {arm} arm needs xyz (3,) and quat (4,).")
+
+
+class ScriptedExpert:
+    """Open-loop bimanual expert: ``expert(t)`` is the 16-d mocap command for control step ``t``."""
+
+    def __init__(self, left: Sequence[Waypoint], right: Sequence[Waypoint]):
+        check_waypoints(left, "left")
+        check_waypoints(right, "right")
+        self.left = list(left)
+        self.right = list(right)
+
+    def __call__(self, t: int) -> np.ndarray:
+        return np.concatenate([interpolate(self.left, t), interpolate(self.right, t)])
+
+
+# ---------------------------------------------------------------------------------------------
+# Rollouts.
+
+
+class ExpertRollout(NamedTuple):
+    """The scripted expert's episode in the end-effector scene.
+
+    ``joint_trajectory`` is (T + 1, 14): row 0 at reset, row t + 1 after step t; the gripper
+    entries are the commanded normalised openings.
+    """
+
+    object_poses: np.ndarray
+    joint_trajectory: np.ndarray
+    rewards: np.ndarray  # (T,)
+
+
+class Replay(NamedTuple):
+    """A joint-space episode, one row per frame: the observation before step t and action t."""
+
+    states: np.ndarray  # (T, 14) observation.state
+    env_states: np.ndarray  # (T, 7 * n_objects) observation.environment_state
+    actions: np.ndarray  # (T, 14) action
+    rewards: np.ndarray  # (T,) reward after step t
+    qpos: np.ndarray  # (T, nq) full configuration at each frame, to render it afterwards
+    success: bool  # reward reached task.max_reward at some step
+
+
+class ScriptedEpisode(NamedTuple):
+    seed: int
+    expert: ExpertRollout
+    replay: Replay
+
+    @property
+    def success(self) -> bool:
+        return self.replay.success
+
+
+def run_expert(task: AlohaTask, seed: int, env: control.Environment | None = None) -> ExpertRollout:
+    """Run ``task``'s scripted expert from the scene of ``seed`` in the end-effector simulation."""
+    env = env if env is not None else mocap_environment(task)
+    poses = task.sample_object_poses(seed)
+    env.task.set_object_poses(poses)
+    env.reset()
+    expert = ScriptedExpert(*task.plan(env.task.initial_state(env.physics)))
+    trajectory = [joint_state(env.physics)]
+    rewards = []
+    for t in range(task.episode_length):
+        command = expert(t)
+        timestep = env.step(command)
+        row = joint_state(env.physics)
+        row[6], row[13] = command[7], command[15]  # commanded, not measured, gripper openings
+        trajectory.append(row)
+        rewards.append(timestep.reward)
+    return ExpertRollout(np.asarray(poses), np.stack(trajectory), np.asarray(rewards, dtype=np.float64))
+
+
+def replay(
+    task: AlohaTask, object_poses: np.ndarray, actions: np.ndarray, env: control.Environment | None = None
+) -> Replay:
+    """Apply ``actions`` (T, 14) as joint targets in the joint-space simulation from ``object_poses``."""
+    env = env if env is not None else joint_environment(task)
+    env.task.set_object_poses(object_poses)
+    env.reset()
+    states, env_states, qpos, rewards = [], [], [], []
+    for action in actions:
+        states.append(joint_state(env.physics))
+        env_states.append(env_state(env.physics))
+        qpos.append(env.physics.data.qpos.copy())
+        rewards.append(env.step(action).reward)
+    rewards = np.asarray(rewards, dtype=np.float64)
+    return Replay(
+        states=np.stack(states),
+        env_states=np.stack(env_states),
+        actions=np.asarray(actions, dtype=np.float64),
+        rewards=rewards,
+        qpos=np.stack(qpos),
+        success=bool((rewards >= task.max_reward).any()),
+    )
+
+
+
+def scripted_episode(task: AlohaTask, seed: int) -> ScriptedEpisode:
+    """Expert in the end-effector scene, then its joint trajectory replayed in the joint-space scene."""
+    expert = run_expert(task, seed)
+    actions = expert.joint_trajectory[1:]  # target of step t = configuration the expert reached after step t
+    return ScriptedEpisode(seed, expert, replay(task, expert.object_poses, actions))
