@@ -62,7 +62,7 @@ def test_gradient_from_the_last_step_reaches_the_first_token(policy_and_dataset)
     x = policy.model.tokenizer(obs).detach().requires_grad_(True)
     y = policy.model.ssm(x)
     last = int(valid.sum()) - 1
-    y[0, last].sum().backward()
+    (y[0, last] * torch.randn_like(y[0, last])).sum().backward()  # not .sum(): LayerNorm outputs sum to a constant
     assert x.grad[0, 0].abs().sum() > 0  # eq. full_temporal_gradient: credit reaches t = 1
     assert x.grad[0, last + 1 :].abs().sum() == 0  # and nothing flows from the future
 

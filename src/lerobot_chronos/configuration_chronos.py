@@ -24,8 +24,9 @@ class ChronosConfig(PreTrainedConfig):
     prior over action chunks refined by a second-order bridge.
 
     Inputs (any combination, at least one): ``observation.state`` (proprioception p_t),
-    ``observation.environment_state`` (object poses), ``observation.images.*`` (one or more cameras,
-    through a frozen backbone), ``observation.point_cloud`` of shape (N, d_r) (trainable PointNet).
+    ``observation.environment_state`` (object poses) and any other vector observation,
+    ``observation.images.*`` (one or more cameras, through a frozen backbone), ``observation.point_cloud``
+    of shape (N, d_r) (trainable PointNet).
     Output: ``action``.
 
     Args:
@@ -180,9 +181,18 @@ class ChronosConfig(PreTrainedConfig):
     def point_cloud_feature(self):
         return self.input_features.get(OBS_POINT_CLOUD) if self.input_features else None
 
+    @property
+    def vector_features(self):
+        """Every 1-d observation: proprioception, environment state, and any other vector the dataset has."""
+        return {
+            k: f
+            for k, f in (self.input_features or {}).items()
+            if f.type in (FeatureType.STATE, FeatureType.ENV) and k != OBS_POINT_CLOUD
+        }
+
     def validate_features(self) -> None:
         names = list(self.input_features or {})
-        if not (self.robot_state_feature or self.env_state_feature or self.image_features or self.point_cloud_feature):
+        if not (self.vector_features or self.image_features or self.point_cloud_feature):
             raise ValueError(
                 f"Chronos needs at least one of `{OBS_STATE}`, `{OBS_ENV_STATE}`, `observation.images.*` or "
                 f"`{OBS_POINT_CLOUD}` among its input features; got {names}."
@@ -198,19 +208,10 @@ class ChronosConfig(PreTrainedConfig):
         if pc is not None and len(pc.shape) != 2:
             raise ValueError(f"`{OBS_POINT_CLOUD}` must have shape (num_points, point_dim), got {pc.shape}.")
         for key, feature in (self.input_features or {}).items():
-            if feature.type in (FeatureType.STATE, FeatureType.ENV) and key != OBS_POINT_CLOUD:
-                if len(feature.shape) != 1:
-                    raise ValueError(f"`{key}` must be a vector, got shape {feature.shape}.")
-        unused = [
-            k
-            for k, f in (self.input_features or {}).items()
-            if k not in (OBS_STATE, OBS_ENV_STATE, OBS_POINT_CLOUD) and f.type is not FeatureType.VISUAL
-        ]
-        if unused:
-            raise ValueError(
-                f"Chronos does not know how to tokenize the input features {unused}; remove them from "
-                "`input_features` or rename them to one of the supported keys."
-            )
+            if feature.type not in (FeatureType.STATE, FeatureType.ENV, FeatureType.VISUAL):
+                raise ValueError(f"Chronos cannot tokenize `{key}` of type {feature.type.value}.")
+            if feature.type is not FeatureType.VISUAL and key != OBS_POINT_CLOUD and len(feature.shape) != 1:
+                raise ValueError(f"`{key}` must be a vector, got shape {feature.shape}.")
 
     # --- Data windows: one whole episode per sample -------------------------------------------------
 

@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
 from lerobot.policies.pretrained import PreTrainedPolicy
-from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
+from lerobot.utils.constants import ACTION
 from safetensors.torch import load_file
 from torch import Tensor, nn
 
@@ -112,12 +112,9 @@ class ChronosModel(nn.Module):
         action_dim = config.action_feature.shape[0]
         pc = config.point_cloud_feature
         self.tokenizer = StateTokenizer(
-            state_key=OBS_STATE,
-            env_state_key=OBS_ENV_STATE,
-            point_cloud_key=OBS_POINT_CLOUD,
-            state_dim=config.robot_state_feature.shape[0] if config.robot_state_feature else None,
-            env_state_dim=config.env_state_feature.shape[0] if config.env_state_feature else None,
+            vector_dims={k: f.shape[0] for k, f in config.vector_features.items()},
             image_keys=list(config.image_features),
+            point_cloud_key=OBS_POINT_CLOUD if pc else None,
             point_cloud_shape=tuple(pc.shape) if pc else None,
             token_dim=config.token_dim,
             descriptor_dim=config.proprio_dim,

@@ -91,27 +91,23 @@ class StateTokenizer(nn.Module):
     """phi_eta of eq. state_token: a dict of (B, L, ...) observations -> tokens (B, L, token_dim).
 
     Args:
-        state_dim: size of p_t (``observation.state``), or None.
-        env_state_dim: size of ``observation.environment_state``, or None.
+        vector_dims: every vector observation (``observation.state`` = p_t, ``observation.environment_state``,
+            and any other 1-d feature of the dataset) -> its size; each gets its own rho (eq. prop_feat).
         image_keys: camera feature names; all go through one frozen backbone, each has its own adapter.
-        point_cloud_shape: (N, d_r) of ``observation.point_cloud``, or None.
+        point_cloud_key, point_cloud_shape: the (N, d_r) point cloud feature, or None.
         token_dim: d.
-        descriptor_dim: size of each g_t.
+        descriptor_dim: size of each descriptor g_t.
         backbone_weights: torchvision weights for the ResNet18 (None: random init).
         perception_chunk_size: C frames per backbone call.
         pointnet_widths: widths of eta_pc.
-        keys: the observation keys for state, env state and point cloud.
     """
 
     def __init__(
         self,
         *,
-        state_key: str,
-        env_state_key: str,
-        point_cloud_key: str,
-        state_dim: int | None,
-        env_state_dim: int | None,
+        vector_dims: dict[str, int],
         image_keys: list[str],
+        point_cloud_key: str | None,
         point_cloud_shape: tuple[int, int] | None,
         token_dim: int,
         descriptor_dim: int,
@@ -120,20 +116,20 @@ class StateTokenizer(nn.Module):
         pointnet_widths: tuple[int, ...],
     ):
         super().__init__()
-        self.state_key, self.env_state_key, self.point_cloud_key = state_key, env_state_key, point_cloud_key
+        self.vector_keys = list(vector_dims)
         self.image_keys = list(image_keys)
+        self.point_cloud_key = point_cloud_key
         self.perception_chunk_size = perception_chunk_size
-        self.prop = VectorEncoder(state_dim, descriptor_dim) if state_dim else None
-        self.env = VectorEncoder(env_state_dim, descriptor_dim) if env_state_dim else None
+        # ModuleDict keys may not contain dots.
+        self.vectors = nn.ModuleDict({_name(k): VectorEncoder(d, descriptor_dim) for k, d in vector_dims.items()})
         self.point_cloud = (
-            PointNetEncoder(point_cloud_shape[1], pointnet_widths, descriptor_dim) if point_cloud_shape else None
+            PointNetEncoder(point_cloud_shape[1], pointnet_widths, descriptor_dim) if point_cloud_key else None
         )
         self.backbone = FrozenResNetBackbone(backbone_weights) if self.image_keys else None
-        # ModuleDict keys may not contain dots.
         self.adapters = nn.ModuleDict(
-            {k.replace(".", "_"): ImageAdapter(FrozenResNetBackbone.feature_dim, descriptor_dim) for k in self.image_keys}
+            {_name(k): ImageAdapter(FrozenResNetBackbone.feature_dim, descriptor_dim) for k in self.image_keys}
         )
-        n_descriptors = len(self.image_keys) + sum(m is not None for m in (self.prop, self.env, self.point_cloud))
+        n_descriptors = len(self.image_keys) + len(self.vector_keys) + (self.point_cloud is not None)
         self.fuse = nn.Linear(n_descriptors * descriptor_dim, token_dim)  # W_x, b_x
         self.norm = nn.LayerNorm(token_dim)
 
@@ -144,14 +140,15 @@ class StateTokenizer(nn.Module):
         features = torch.cat(
             [self.backbone(chunk) for chunk in frames.split(self.perception_chunk_size)]
         )  # (B*L, M, 512), no graph kept
-        return self.adapters[key.replace(".", "_")](features).unflatten(0, (b, l))  # (B, L, descriptor_dim)
+        return self.adapters[_name(key)](features).unflatten(0, (b, l))  # (B, L, descriptor_dim)
 
     def forward(self, observations: dict[str, Tensor]) -> Tensor:
         descriptors = [self._image_descriptor(k, observations[k]) for k in self.image_keys]
         if self.point_cloud is not None:
             descriptors.append(self.point_cloud(observations[self.point_cloud_key]))
-        if self.env is not None:
-            descriptors.append(self.env(observations[self.env_state_key]))
-        if self.prop is not None:
-            descriptors.append(self.prop(observations[self.state_key]))
+        descriptors += [self.vectors[_name(k)](observations[k]) for k in self.vector_keys]
         return self.norm(self.fuse(torch.cat(descriptors, dim=-1)))  # (B, L, token_dim)
+
+
+def _name(key: str) -> str:
+    return key.replace(".", "_")
