@@ -278,7 +278,7 @@ def test_acceleration_field_gradients_reach_every_parameter():
     loss.backward()
     # Zero-initialised output: at first only the output layer gets a gradient ...
     assert field.out.weight.grad.abs().sum() > 0 and field.out.bias.grad.abs().sum() > 0
-    assert field.step_mlp[0].weight.grad.abs().sum() == 0
+    assert field.lift.weight.grad.abs().sum() == 0
     torch.optim.SGD(field.parameters(), lr=0.1).step()
     field.zero_grad()
     (field(q, v, s, x) - target).square().mean().backward()
@@ -300,5 +300,5 @@ def test_acceleration_field_rejects_bad_shapes_and_sizes():
         field(q, v, s[:, None], x)
     with pytest.raises(ValueError, match="x must have shape"):
         field(q, v, s, x[:, :4])
-    with pytest.raises(ValueError, match="hidden_dim must be a positive multiple of 8"):
-        AccelerationField(action_dim=2, horizon=6, token_dim=5, hidden_dim=12)
+    with pytest.raises(ValueError, match="hidden_dim must be >= 1"):
+        AccelerationField(action_dim=2, horizon=6, token_dim=5, hidden_dim=0)

@@ -58,8 +58,8 @@ def test_generator_rejects_bad_shapes_and_sizes():
         gen(torch.zeros(2, 8, 3, dtype=torch.float64), _cond(b=3))
     with pytest.raises(ValueError, match="n_blocks must be >= 1"):
         ChunkGenerator(action_dim=3, horizon=8, cond_dim=5, hidden_dim=16, n_blocks=0)
-    with pytest.raises(ValueError, match="hidden_dim must be a positive multiple of 8"):
-        ChunkGenerator(action_dim=3, horizon=8, cond_dim=5, hidden_dim=20, n_blocks=1)
+    with pytest.raises(ValueError, match="hidden_dim must be >= 1"):
+        ChunkGenerator(action_dim=3, horizon=8, cond_dim=5, hidden_dim=0, n_blocks=1)
 
 
 # sample_candidates.

@@ -29,7 +29,7 @@ from collections.abc import Callable
 import torch
 from torch import Tensor, nn
 
-from lerobot_chronos.imle import ConditionalResidualBlock1d
+from lerobot_chronos.imle import FiLMResidualBlock
 
 
 def _over_chunk(s: Tensor, like: Tensor) -> Tensor:
@@ -226,34 +226,30 @@ def sinusoidal_embedding(s: Tensor, dim: int) -> Tensor:
 class AccelerationField(nn.Module):
     """f_psi(q, v, s, x_t): predicted bridge acceleration (eq. anchored_acceleration, pred_acc).
 
-    Per-step MLP on [q_j, v_j] + learned position-in-chunk embedding + embedding of s + adapter(x_t),
-    then two FiLM-conditioned 1D conv residual blocks over the horizon (the conditioning vector is
-    emb(s) + adapter(x_t)) and a zero-initialised output layer, so f_psi = 0 at initialisation.
-    Sees the state token x_t only, not the SSM context y_t (as in the paper).
+    [q, v] flattened to R^{2D} (D = H d_a, eq. q_dim) and lifted to hidden_dim, two FiLM residual MLP
+    blocks conditioned on emb(s) + adapter(x_t), and a zero-initialised output layer, so f_psi = 0 at
+    initialisation. Sees the state token x_t only, not the SSM context y_t (as in the paper).
     """
 
     def __init__(self, action_dim: int, horizon: int, token_dim: int, hidden_dim: int):
         super().__init__()
-        for name, value in (("action_dim", action_dim), ("horizon", horizon), ("token_dim", token_dim)):
+        sizes = (("action_dim", action_dim), ("horizon", horizon), ("token_dim", token_dim), ("hidden_dim", hidden_dim))
+        for name, value in sizes:
             if value < 1:
                 raise ValueError(f"{name} must be >= 1, got {value!r}.")
-        if hidden_dim < 8 or hidden_dim % 8 != 0:
-            raise ValueError(f"hidden_dim must be a positive multiple of 8 (GroupNorm groups), got {hidden_dim!r}.")
         self.action_dim = action_dim
         self.horizon = horizon
         self.token_dim = token_dim
         self.hidden_dim = hidden_dim
 
-        self.step_mlp = nn.Sequential(
-            nn.Linear(2 * action_dim, hidden_dim), nn.Mish(), nn.Linear(hidden_dim, hidden_dim)
-        )
-        self.position = nn.Parameter(torch.zeros(horizon, hidden_dim))
+        chunk = horizon * action_dim
+        self.lift = nn.Linear(2 * chunk, hidden_dim)
         self.time_mlp = nn.Sequential(nn.Linear(hidden_dim, hidden_dim), nn.Mish(), nn.Linear(hidden_dim, hidden_dim))
         self.adapter = nn.Sequential(nn.Linear(token_dim, hidden_dim), nn.Mish(), nn.Linear(hidden_dim, hidden_dim))
-        self.blocks = nn.ModuleList([ConditionalResidualBlock1d(hidden_dim, hidden_dim) for _ in range(2)])
-        self.out = nn.Linear(hidden_dim, action_dim)
+        self.blocks = nn.ModuleList([FiLMResidualBlock(hidden_dim, hidden_dim) for _ in range(2)])
+        self.norm = nn.LayerNorm(hidden_dim)
+        self.out = nn.Linear(hidden_dim, chunk)
 
-        nn.init.normal_(self.position, std=0.02)
         nn.init.zeros_(self.out.weight)
         nn.init.zeros_(self.out.bias)
 
@@ -271,9 +267,7 @@ class AccelerationField(nn.Module):
             raise ValueError(f"x must have shape ({batch}, {self.token_dim}), got {tuple(x.shape)}.")
 
         cond = self.time_mlp(sinusoidal_embedding(s, self.hidden_dim)) + self.adapter(x)  # (B, hidden)
-        h = self.step_mlp(torch.cat([q, v], dim=-1))  # (B, H, hidden)
-        h = h + self.position[None] + cond[:, None, :]  # (B, H, hidden)
-        h = h.transpose(1, 2)  # (B, hidden, H)
+        h = self.lift(torch.cat([q.flatten(1), v.flatten(1)], dim=-1)) + cond  # (B, hidden)
         for block in self.blocks:
-            h = block(h, cond)  # (B, hidden, H)
-        return self.out(h.transpose(1, 2))  # (B, H, A)
+            h = block(h, cond)  # (B, hidden)
+        return self.out(self.norm(h)).unflatten(1, (self.horizon, self.action_dim))  # (B, H, A)

@@ -16,61 +16,54 @@ import torch
 from torch import Tensor, nn
 
 
-class ConditionalResidualBlock1d(nn.Module):
-    """Conv residual block over the horizon with FiLM conditioning (after Diffusion Policy's block).
+class FiLMResidualBlock(nn.Module):
+    """Pre-LN residual MLP block with FiLM conditioning: h + W2 Mish((1 + scale(c)) * W1 LN(h) + shift(c)).
 
-    x + Mish(GN(Conv(FiLM(Mish(GN(Conv(x))), cond))))), where FiLM(h, c) = (1 + scale(c)) h + shift(c),
-    so the modulation starts near the identity. Channels are kept; kernel_size must be odd.
+    The modulation starts near the identity. h (..., width), cond (..., cond_dim) broadcastable.
     """
 
-    def __init__(self, channels: int, cond_dim: int, kernel_size: int = 5, n_groups: int = 8):
+    def __init__(self, width: int, cond_dim: int):
         super().__init__()
-        if kernel_size % 2 != 1:
-            raise ValueError(f"kernel_size must be odd, got {kernel_size!r}.")
-        if channels % n_groups != 0:
-            raise ValueError(f"channels ({channels!r}) must be divisible by n_groups ({n_groups!r}).")
-        padding = kernel_size // 2
-        self.conv1 = nn.Conv1d(channels, channels, kernel_size, padding=padding)
-        self.norm1 = nn.GroupNorm(n_groups, channels)
-        self.film = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * channels))
-        self.conv2 = nn.Conv1d(channels, channels, kernel_size, padding=padding)
-        self.norm2 = nn.GroupNorm(n_groups, channels)
+        self.norm = nn.LayerNorm(width)
+        self.fc1 = nn.Linear(width, width)
+        self.film = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * width))
+        self.fc2 = nn.Linear(width, width)
         self.act = nn.Mish()
 
-    def forward(self, x: Tensor, cond: Tensor) -> Tensor:
-        """x (B, C, H), cond (B, cond_dim) -> (B, C, H)."""
-        h = self.act(self.norm1(self.conv1(x)))  # (B, C, H)
-        scale, shift = self.film(cond).chunk(2, dim=-1)  # 2 x (B, C)
-        h = (1.0 + scale[:, :, None]) * h + shift[:, :, None]  # (B, C, H)
-        h = self.act(self.norm2(self.conv2(h)))  # (B, C, H)
-        return x + h
+    def forward(self, h: Tensor, cond: Tensor) -> Tensor:
+        scale, shift = self.film(cond).chunk(2, dim=-1)  # 2 x (..., width)
+        return h + self.fc2(self.act((1.0 + scale) * self.fc1(self.norm(h)) + shift))
 
 
 class ChunkGenerator(nn.Module):
     """G_phi(z, c): maps a latent chunk and the IMLE condition to an action chunk (eq. imle_generator).
 
-    1x1 conv lift of z to hidden_dim channels + learned position-in-chunk embedding, n_blocks
-    FiLM-conditioned conv residual blocks over the horizon, 1x1 conv back to action_dim.
-    The latent has the chunk's shape (H, A), as in the reference code.
+    The chunk is one generalised coordinate q in R^D, D = H d_a (eq. q_dim): z is flattened, lifted to
+    hidden_dim, passed through n_blocks FiLM residual MLP blocks conditioned on c, and projected back.
+    The latent has the chunk's shape (H, A), as in the reference code. (The reference uses a 1D conv U-Net
+    over the horizon; an MLP on R^D is several times cheaper per sample on a CPU, where Chronos evaluates
+    G K times at every step of every episode.)
     """
 
     def __init__(self, action_dim: int, horizon: int, cond_dim: int, hidden_dim: int, n_blocks: int):
         super().__init__()
-        sizes = (("action_dim", action_dim), ("horizon", horizon), ("cond_dim", cond_dim), ("n_blocks", n_blocks))
+        sizes = (
+            ("action_dim", action_dim),
+            ("horizon", horizon),
+            ("cond_dim", cond_dim),
+            ("hidden_dim", hidden_dim),
+            ("n_blocks", n_blocks),
+        )
         for name, value in sizes:
             if value < 1:
                 raise ValueError(f"{name} must be >= 1, got {value!r}.")
-        if hidden_dim < 8 or hidden_dim % 8 != 0:
-            raise ValueError(f"hidden_dim must be a positive multiple of 8 (GroupNorm groups), got {hidden_dim!r}.")
         self.action_dim = action_dim
         self.horizon = horizon
         self.cond_dim = cond_dim
 
-        self.lift = nn.Conv1d(action_dim, hidden_dim, 1)
-        self.position = nn.Parameter(torch.zeros(hidden_dim, horizon))
-        self.blocks = nn.ModuleList([ConditionalResidualBlock1d(hidden_dim, cond_dim) for _ in range(n_blocks)])
-        self.head = nn.Conv1d(hidden_dim, action_dim, 1)
-        nn.init.normal_(self.position, std=0.02)
+        self.lift = nn.Linear(horizon * action_dim, hidden_dim)
+        self.blocks = nn.ModuleList([FiLMResidualBlock(hidden_dim, cond_dim) for _ in range(n_blocks)])
+        self.head = nn.Sequential(nn.LayerNorm(hidden_dim), nn.Linear(hidden_dim, horizon * action_dim))
 
     def forward(self, z: Tensor, c: Tensor) -> Tensor:
         """z (B, H, A) or (B, K, H, A), c (B, cond_dim) -> chunks of z's shape; c is shared over K."""
@@ -81,16 +74,12 @@ class ChunkGenerator(nn.Module):
             )
         if c.shape != (z.shape[0], self.cond_dim):
             raise ValueError(f"c must have shape ({z.shape[0]}, {self.cond_dim}), got {tuple(c.shape)}.")
-        lead = z.shape[:-2]  # (B,) or (B, K)
         if z.dim() == 4:
-            c = c.repeat_interleave(z.shape[1], dim=0)  # (B*K, cond_dim), sample-major like z's reshape
-        z = z.reshape(-1, self.horizon, self.action_dim)  # (B or B*K, H, A)
-
-        h = self.lift(z.transpose(1, 2)) + self.position[None]  # (B', hidden, H)
+            c = c[:, None]  # (B, 1, cond_dim), broadcast over K
+        h = self.lift(z.flatten(-2))  # (..., hidden)  z as a point of R^D
         for block in self.blocks:
-            h = block(h, c)  # (B', hidden, H)
-        out = self.head(h).transpose(1, 2)  # (B', H, A)
-        return out.reshape(*lead, self.horizon, self.action_dim)  # z's shape
+            h = block(h, c)  # (..., hidden)
+        return self.head(h).unflatten(-1, (self.horizon, self.action_dim))  # z's shape
 
 
 def sample_candidates(
