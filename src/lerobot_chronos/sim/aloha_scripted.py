@@ -12,7 +12,9 @@ and dm_control:
 2. ``replay``: the joint trajectory is replayed as position targets in the task's joint-space
    scene, from the same object poses. Frame ``t`` pairs the state before step ``t`` with the
    target for step ``t``, which is the joint configuration the expert reached after its own step
-   ``t`` (ACT pairs it with the configuration before the step, one control step behind).
+   ``t``, rounded to float32 so that the stored actions replay to the stored states. (ACT pairs
+   it with the configuration before the step, one control step behind; on seeds 0-49 both
+   pairings succeed on the same seeds.)
 3. ``scripted_episode`` runs both; an episode is kept only if the replay's reward reaches
    ``task.max_reward``, which is what ``lerobot-eval`` counts as a success.
 
@@ -22,9 +24,37 @@ frame, from which ``rendering.CameraRig`` renders images exactly, after the fact
 MuJoCo 3 fix: gym-aloha's welds were tuned for MuJoCo 2.3.7 and under 3.x no longer hold the
 grippers' orientation; ``load_mocap_physics`` sets their torque scale to ``WELD_TORQUESCALE``.
 
-Adding a task (see ``aloha_tasks``): give it MJCF scenes, an object-pose sampler, a ``plan``
-(initial state -> waypoints) and a ``make_reward``; nothing in this module changes. Check it
-with ``scripted_episode(task, seed).success`` over a range of seeds.
+Adding a task (e.g. a memory task) needs no change here: define an ``aloha_tasks.AlohaTask`` and
+add it to ``aloha_tasks.TASKS``; the recorder (``--task``), the env config (``--env.task``) and
+``scripted_episode`` then know it. A sketch::
+
+    def put_back_plan(start: InitialState) -> tuple[list[Waypoint], list[Waypoint]]:
+        cube = start.objects[:3]
+        right = [Waypoint(0, start.right[:3], start.right[3:], 0.0),
+                 Waypoint(90, cube + [0, 0, 0.08], quat_about_axis([0, 1, 0], -60), 1.0), ...]
+        left = [Waypoint(0, start.left[:3], start.left[3:], 0.0), ...]
+        return left, right
+
+    def put_back_reward(initial_object_poses):  # called at every reset
+        lifted = False                          # episode memory lives in the closure
+        def reward(physics) -> float:
+            nonlocal lifted
+            ...                                 # contact_pairs(physics), env_state(physics), ...
+        return reward
+
+    PUT_BACK = AlohaTask(
+        name="put_back", description="...", objects=("red_box",),
+        joint_scene=files("lerobot_chronos.sim") / "assets" / "put_back.xml",
+        mocap_scene=files("lerobot_chronos.sim") / "assets" / "put_back_end_effector.xml",
+        sample_object_poses=..., plan=put_back_plan, make_reward=put_back_reward,
+        asset_dirs=(GYM_ALOHA_ASSETS, files("lerobot_chronos.sim") / "assets"),
+    )
+
+A scene's ``<include>`` and mesh files are looked up by name in ``task.asset_dirs`` (gym-aloha's
+``scene.xml``, ``vx300s_*.xml`` and meshes by default); new XML files must be declared as package
+data in ``pyproject.toml``. The mocap scene needs one weld per arm, mocap body first, as in
+gym-aloha's ``*_end_effector_*.xml``. Check a new script with
+``sum(scripted_episode(task, s).success for s in range(50))``.
 """
 
 from __future__ import annotations
@@ -36,7 +66,7 @@ from typing import NamedTuple
 
 import mujoco as mj
 import numpy as np
-from dm_control import mujoco
+from dm_control import mujoco as dm_mujoco
 from dm_control.rl import control
 from dm_control.suite import base
 from gym_aloha.constants import (
@@ -50,6 +80,7 @@ from gym_aloha.constants import (
 from lerobot_chronos.sim.aloha_tasks import GYM_ALOHA_ASSETS, AlohaTask, InitialState, RewardFn, Waypoint
 
 ARM_QPOS = 16  # qpos[:16]: per arm 6 joints + 2 fingers; the objects' free joints follow
+MOCAP_BODIES = ("mocap_left", "mocap_right")  # welded to each arm's gripper link in an end-effector scene
 WELD_TORQUESCALE = 5.0  # restores the welds' hold on orientation under MuJoCo 3 (1.0 in the XML)
 
 # ---------------------------------------------------------------------------------------------
@@ -57,23 +88,42 @@ WELD_TORQUESCALE = 5.0  # restores the welds' hold on orientation under MuJoCo 3
 
 
 @functools.cache
-def _asset_files(assets: Traversable) -> dict[str, bytes]:
-    return {f.name: f.read_bytes() for f in assets.iterdir() if f.is_file()}
+def _asset_files(folder: Traversable) -> dict[str, bytes]:
+    return {f.name: f.read_bytes() for f in folder.iterdir() if f.is_file()}
 
 
-def load_physics(scene: Traversable, assets: Traversable = GYM_ALOHA_ASSETS) -> mujoco.Physics:
-    """Compile an MJCF resource; its includes and meshes are looked up by file name in ``assets``."""
-    return mujoco.Physics.from_xml_string(scene.read_text(), assets=_asset_files(assets))
+def load_physics(
+    scene: Traversable, asset_dirs: Sequence[Traversable] = (GYM_ALOHA_ASSETS,)
+) -> dm_mujoco.Physics:
+    """Compile an MJCF resource; its includes and meshes are looked up by file name in ``asset_dirs``."""
+    assets = {}
+    for folder in asset_dirs:
+        assets.update(_asset_files(folder))
+    return dm_mujoco.Physics.from_xml_string(scene.read_text(), assets=assets)
 
 
-def load_mocap_physics(scene: Traversable, assets: Traversable = GYM_ALOHA_ASSETS) -> mujoco.Physics:
+def load_mocap_physics(
+    scene: Traversable, asset_dirs: Sequence[Traversable] = (GYM_ALOHA_ASSETS,)
+) -> dm_mujoco.Physics:
     """``load_physics`` for an end-effector scene, with the welds' torque scale set for MuJoCo 3."""
-    physics = load_physics(scene, assets)
-    welds = physics.model.eq_type == mj.mjtEq.mjEQ_WELD
-    if not welds.any():
-        raise ValueError("An end-effector scene needs mocap welds; this one has none.")
-    physics.model.eq_data[welds, 10] = WELD_TORQUESCALE  # eq_data = anchor(3), relpose(7), torquescale
+    physics = load_physics(scene, asset_dirs)
+    model = physics.model
+    welds = np.flatnonzero(model.eq_type == mj.mjtEq.mjEQ_WELD)
+    welded = sorted(model.id2name(model.eq_obj1id[eq], "body") for eq in welds)
+    if welded != sorted(MOCAP_BODIES) or (model.body_mocapid[model.eq_obj1id[welds]] < 0).any():
+        raise ValueError(
+            f"An end-effector scene needs one weld per arm from a mocap body {MOCAP_BODIES} (body1) "
+            f"to its gripper; this one welds {welded}."
+        )
+    model.eq_data[welds, 10] = WELD_TORQUESCALE  # eq_data = anchor(3), relpose(7), torquescale
     return physics
+
+
+def mocap_indices(physics) -> tuple[int, int]:
+    """Indices of the left and right mocap bodies in ``data.mocap_pos`` / ``mocap_quat``."""
+    model = physics.model
+    left, right = (int(model.body_mocapid[model.name2id(name, "body")]) for name in MOCAP_BODIES)
+    return left, right
 
 
 def joint_state(physics) -> np.ndarray:
@@ -110,16 +160,17 @@ def joint_command_to_ctrl(action: np.ndarray) -> np.ndarray:
 class _BimanualTask(base.Task):
     def __init__(self, task: AlohaTask):
         super().__init__()
-        self.spec = task
+        self.aloha_task = task
         self._object_poses: np.ndarray | None = None
         self._reward: RewardFn | None = None
 
     def set_object_poses(self, poses: np.ndarray) -> None:
         """Object poses for the next reset (``qpos[16:]``)."""
         poses = np.asarray(poses, dtype=np.float64)
-        if poses.shape != (self.spec.env_state_dim,):
+        task = self.aloha_task
+        if poses.shape != (task.env_state_dim,):
             raise ValueError(
-                f"Task {self.spec.name!r} expects object poses of shape ({self.spec.env_state_dim},), "
+                f"Task {task.name!r} expects object poses of shape ({task.env_state_dim},), "
                 f"got {poses.shape}."
             )
         self._object_poses = poses
@@ -127,14 +178,14 @@ class _BimanualTask(base.Task):
     def _place(self, physics) -> None:
         if self._object_poses is None:
             raise RuntimeError("Call set_object_poses() before resetting the environment.")
-        if physics.model.nq != ARM_QPOS + self.spec.env_state_dim:
+        if physics.model.nq != ARM_QPOS + self.aloha_task.env_state_dim:
             raise ValueError(
-                f"Scene of task {self.spec.name!r} has nq={physics.model.nq}, expected "
-                f"{ARM_QPOS} + 7 x {len(self.spec.objects)} objects."
+                f"Scene of task {self.aloha_task.name!r} has nq={physics.model.nq}, expected "
+                f"{ARM_QPOS} + 7 x {len(self.aloha_task.objects)} objects."
             )
         physics.data.qpos[:ARM_QPOS] = START_ARM_POSE
         physics.data.qpos[ARM_QPOS:] = self._object_poses
-        self._reward = self.spec.make_reward(self._object_poses.copy())
+        self._reward = self.aloha_task.make_reward(self._object_poses.copy())
 
     def get_observation(self, physics):
         return {}
@@ -178,27 +229,33 @@ class MocapTask(_BimanualTask):
 
     def before_step(self, action, physics):
         action = np.asarray(action, dtype=np.float64)
-        for arm, command in enumerate((action[:8], action[8:])):
-            physics.data.mocap_pos[arm] = command[:3]
-            physics.data.mocap_quat[arm] = command[3:7]
-        left, right = unnormalize_puppet_gripper_position(action[7]), unnormalize_puppet_gripper_position(action[15])
+        for mocap, command in zip(mocap_indices(physics), (action[:8], action[8:]), strict=True):
+            physics.data.mocap_pos[mocap] = command[:3]
+            physics.data.mocap_quat[mocap] = command[3:7]
+        left = unnormalize_puppet_gripper_position(action[7])
+        right = unnormalize_puppet_gripper_position(action[15])
         physics.data.ctrl[:] = [left, -left, right, -right]
 
     def initial_state(self, physics) -> InitialState:
+        left, right = mocap_indices(physics)
         data = physics.data
-        left = np.concatenate([data.mocap_pos[0], data.mocap_quat[0]])
-        right = np.concatenate([data.mocap_pos[1], data.mocap_quat[1]])
-        return InitialState(left=left, right=right, objects=env_state(physics))
+        return InitialState(
+            left=np.concatenate([data.mocap_pos[left], data.mocap_quat[left]]),
+            right=np.concatenate([data.mocap_pos[right], data.mocap_quat[right]]),
+            objects=env_state(physics),
+        )
 
 
 def joint_environment(task: AlohaTask) -> control.Environment:
-    """The joint-space simulation of ``task`` at 50 Hz; call ``env.task.set_object_poses`` before ``reset``."""
-    return control.Environment(load_physics(task.joint_scene), JointSpaceTask(task), control_timestep=DT)
+    """Joint-space simulation of ``task`` at 50 Hz; ``env.task.set_object_poses`` before each ``reset``."""
+    physics = load_physics(task.joint_scene, task.asset_dirs)
+    return control.Environment(physics, JointSpaceTask(task), control_timestep=DT)
 
 
 def mocap_environment(task: AlohaTask) -> control.Environment:
-    """The end-effector simulation of ``task`` at 50 Hz; call ``env.task.set_object_poses`` before ``reset``."""
-    return control.Environment(load_mocap_physics(task.mocap_scene), MocapTask(task), control_timestep=DT)
+    """End-effector simulation of ``task`` at 50 Hz; ``env.task.set_object_poses`` before each ``reset``."""
+    physics = load_mocap_physics(task.mocap_scene, task.asset_dirs)
+    return control.Environment(physics, MocapTask(task), control_timestep=DT)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -337,8 +394,24 @@ def replay(
 
 
 
-def scripted_episode(task: AlohaTask, seed: int) -> ScriptedEpisode:
-    """Expert in the end-effector scene, then its joint trajectory replayed in the joint-space scene."""
-    expert = run_expert(task, seed)
-    actions = expert.joint_trajectory[1:]  # target of step t = configuration the expert reached after step t
-    return ScriptedEpisode(seed, expert, replay(task, expert.object_poses, actions))
+def scripted_episode(
+    task: AlohaTask,
+    seed: int,
+    mocap_env: control.Environment | None = None,
+    joint_env: control.Environment | None = None,
+) -> ScriptedEpisode:
+    """Expert in the end-effector scene, then its joint trajectory replayed in the joint-space scene.
+
+    Pass environments made by ``mocap_environment`` / ``joint_environment`` to reuse them.
+    """
+    expert = run_expert(task, seed, mocap_env)
+    # Target of step t = configuration the expert reached after step t, rounded to float32 (the
+    # dataset's precision) so that replaying the stored actions reproduces the stored states.
+    actions = expert.joint_trajectory[1:].astype(np.float32).astype(np.float64)
+    return ScriptedEpisode(seed, expert, replay(task, expert.object_poses, actions, joint_env))
+
+
+def set_configuration(physics, qpos: np.ndarray) -> None:
+    """Put ``physics`` in configuration ``qpos`` (positions only), e.g. to render a recorded frame."""
+    physics.data.qpos[:] = qpos
+    physics.forward()

@@ -1,8 +1,8 @@
 """ALOHA task catalogue: what a scripted bimanual task is, and the two built-in ones.
 
 A task is plain data plus three functions, so that defining one needs no simulator import
-(this module imports numpy and ``importlib.resources`` only; the physics lives in
-``aloha_scripted.py``):
+(this module imports numpy, ``importlib.resources`` and gym-aloha's pose samplers; the physics
+lives in ``aloha_scripted.py``):
 
 - ``sample_object_poses(seed)``: the free-joint poses of the task's objects,
   ``qpos[16:]`` of the scene, ``(7 * len(objects),)`` as ``(x, y, z, qw, qx, qy, qz)`` per
@@ -27,9 +27,8 @@ The built-in scripts follow the waypoint schedules of ACT's scripted policies (Z
 one change noted at ``INSERTION_MEET_OFFSET``. The rewards follow gym-aloha's stage rewards, so
 that success here is success in ``--env.type=aloha``.
 
-To add a task (e.g. a memory task), write its MJCF (it may ``<include>`` gym-aloha's
-``scene.xml`` and ``vx300s_*.xml`` by file name: scenes are loaded with gym-aloha's asset
-folder as a virtual file system), define an ``AlohaTask`` and add it to ``TASKS``.
+To add a task (e.g. a memory task), define an ``AlohaTask`` and add it to ``TASKS``; the module
+docstring of ``aloha_scripted`` has a worked sketch.
 """
 
 from __future__ import annotations
@@ -98,6 +97,7 @@ class AlohaTask:
         make_reward: initial object poses -> per-step reward.
         max_reward: reward that marks success.
         episode_length: control steps per recorded episode.
+        asset_dirs: folders whose files the scenes may include or reference by name.
     """
 
     name: str
@@ -110,6 +110,7 @@ class AlohaTask:
     make_reward: Callable[[np.ndarray], RewardFn]
     max_reward: float = 4.0
     episode_length: int = EPISODE_LENGTH
+    asset_dirs: tuple[Traversable, ...] = (GYM_ALOHA_ASSETS,)
 
     @property
     def env_state_dim(self) -> int:
@@ -247,7 +248,7 @@ def insertion_plan(start: InitialState) -> tuple[list[Waypoint], list[Waypoint]]
 
 
 def insertion_reward(physics) -> float:
-    """gym-aloha's stages: 1 both grippers touch, 2 both lifted, 3 peg touches socket in the air, 4 peg touches pin."""
+    """gym-aloha's stages: 1 both grippers touch, 2 both lift, 3 peg meets socket aloft, 4 peg touches pin."""
     pairs = contact_pairs(physics)
     if touching(pairs, "red_peg", "pin"):
         return 4.0

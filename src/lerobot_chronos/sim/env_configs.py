@@ -46,7 +46,8 @@ class ChronosAlohaEnvConfig(EnvConfig):
     Args:
         task: a task of ``lerobot_chronos.sim.aloha_tasks.TASKS`` (``transfer_cube``, ``insertion``).
         fps: control rate; the simulation runs at 50 Hz.
-        episode_length: control steps before truncation (400; gym-aloha's 300 cuts insertion short).
+        episode_length: control steps before truncation; None: the task's own length (400 for
+            transfer_cube and insertion, where gym-aloha's registered 300 cuts insertion short).
         cameras: scene cameras observed as ``observation.images.<camera>``; empty: no rendering.
         environment_state: observe the object poses as ``observation.environment_state``.
         observation_height, observation_width: size of the observed images.
@@ -56,7 +57,7 @@ class ChronosAlohaEnvConfig(EnvConfig):
 
     task: str | None = "transfer_cube"
     fps: int = FPS
-    episode_length: int = EPISODE_LENGTH
+    episode_length: int | None = None
     cameras: list[str] = field(default_factory=list)
     environment_state: bool = True
     observation_height: int = 480
@@ -69,13 +70,16 @@ class ChronosAlohaEnvConfig(EnvConfig):
         task = get_task(self.task)  # raises on an unknown name
         if self.fps != FPS:
             raise ValueError(f"The ALOHA simulation runs at {FPS} Hz; fps={self.fps} is not supported.")
-        if self.episode_length < 1:
+        if self.episode_length is not None and self.episode_length < 1:
             raise ValueError(f"episode_length must be positive, got {self.episode_length}.")
         if self.render_quality not in RENDER_QUALITIES:
-            raise ValueError(f"render_quality must be one of {RENDER_QUALITIES}, got {self.render_quality!r}.")
+            raise ValueError(
+                f"render_quality must be one of {RENDER_QUALITIES}, got {self.render_quality!r}."
+            )
         if len(set(self.cameras)) != len(self.cameras) or not all(self.cameras):
             raise ValueError(f"cameras must be distinct, non-empty names, got {self.cameras}.")
-        for size in ("observation_height", "observation_width", "visualization_height", "visualization_width"):
+        sizes = ("observation_height", "observation_width", "visualization_height", "visualization_width")
+        for size in sizes:
             if getattr(self, size) < 1:
                 raise ValueError(f"{size} must be positive, got {getattr(self, size)}.")
 
@@ -86,7 +90,9 @@ class ChronosAlohaEnvConfig(EnvConfig):
         }
         self.features_map = {ACTION: ACTION, "agent_pos": OBS_STATE}
         if self.environment_state:
-            self.features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=(task.env_state_dim,))
+            self.features["environment_state"] = PolicyFeature(
+                type=FeatureType.ENV, shape=(task.env_state_dim,)
+            )
             self.features_map["environment_state"] = OBS_ENV_STATE
         for camera in self.cameras:
             key = f"pixels/{camera}"
@@ -94,6 +100,10 @@ class ChronosAlohaEnvConfig(EnvConfig):
                 type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
             )
             self.features_map[key] = f"{OBS_IMAGES}.{camera}"
+
+    @property
+    def max_episode_steps(self) -> int:
+        return self.episode_length if self.episode_length is not None else get_task(self.task).episode_length
 
     @property
     def package_name(self) -> str:
@@ -116,5 +126,5 @@ class ChronosAlohaEnvConfig(EnvConfig):
             "visualization_height": self.visualization_height,
             "visualization_width": self.visualization_width,
             "render_mode": "rgb_array",
-            "max_episode_steps": self.episode_length,
+            "max_episode_steps": self.max_episode_steps,
         }

@@ -25,7 +25,7 @@ from gymnasium import spaces
 
 from lerobot_chronos.sim.aloha_scripted import env_state, joint_environment, joint_state
 from lerobot_chronos.sim.aloha_tasks import FPS, get_task
-from lerobot_chronos.sim.rendering import CameraRig, RenderQuality
+from lerobot_chronos.sim.rendering import RENDER_QUALITIES, CameraRig, RenderQuality
 
 VISUALIZATION_CAMERA = "top"
 
@@ -48,6 +48,8 @@ class ChronosAlohaEnv(gym.Env):
         super().__init__()
         if render_mode != "rgb_array":
             raise ValueError(f"Only render_mode='rgb_array' is supported, got {render_mode!r}.")
+        if render_quality not in RENDER_QUALITIES:
+            raise ValueError(f"render_quality must be one of {RENDER_QUALITIES}, got {render_quality!r}.")
         self.aloha_task = get_task(task)
         self.task = self.aloha_task.name
         self.task_description = self.aloha_task.description

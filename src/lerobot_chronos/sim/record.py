@@ -6,7 +6,7 @@ Examples::
     lerobot-chronos-record --task transfer_cube --num-episodes 50 --root data/transfer_cube
 
     # with the top camera at 240x320, fast render quality, without object poses
-    MUJOCO_GL=egl lerobot-chronos-record --task insertion --num-episodes 50 --root data/insertion_top \\
+    lerobot-chronos-record --task insertion --num-episodes 50 --root data/insertion_top \\
         --cameras top --image-size 240 320 --no-environment-state
 
 Episodes come from ``aloha_scripted.scripted_episode``: seeds ``start_seed, start_seed + 1, ...``
@@ -32,6 +32,7 @@ dataset is complete). A run killed outright can leave a ``.<name>.partial-*`` fo
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import os
@@ -39,16 +40,28 @@ import shutil
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from importlib.metadata import version
 from pathlib import Path
 
+import datasets
 import numpy as np
+from lerobot.datasets import LeRobotDataset
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
+from tqdm import tqdm
 
+from lerobot_chronos.sim.aloha_scripted import (
+    WELD_TORQUESCALE,
+    Replay,
+    joint_environment,
+    load_physics,
+    mocap_environment,
+    scripted_episode,
+    set_configuration,
+)
 from lerobot_chronos.sim.aloha_tasks import FPS, MOTOR_NAMES, TASKS, AlohaTask, get_task
-from lerobot_chronos.sim.rendering import RENDER_QUALITIES, RenderQuality
+from lerobot_chronos.sim.rendering import RENDER_QUALITIES, CameraRig, RenderQuality
 
 logger = logging.getLogger(__name__)
 
@@ -124,7 +137,7 @@ def _ranges(values: Sequence[int]) -> str:
 
 
 def record_dataset(
-    task: str,
+    task: str | AlohaTask,
     root: str | Path,
     repo_id: str | None = None,
     num_episodes: int = 50,
@@ -141,7 +154,7 @@ def record_dataset(
     """Record ``num_episodes`` successful scripted episodes of ``task`` into a new dataset at ``root``.
 
     Args:
-        task: a name of ``aloha_tasks.TASKS``.
+        task: a name of ``aloha_tasks.TASKS``, or an ``AlohaTask``.
         root: dataset folder; must not exist unless ``overwrite``.
         repo_id: LeRobot repo id stored in the metadata; default ``local/aloha_sim_<task>_scripted``.
         num_episodes: episodes to keep.
@@ -154,20 +167,7 @@ def record_dataset(
         overwrite: replace an existing ``root`` once the new dataset is complete.
         progress: show a progress bar.
     """
-    # Imported here so that `main` can choose MUJOCO_GL before dm_control reads it.
-    from lerobot.datasets import LeRobotDataset
-    from tqdm import tqdm
-
-    from lerobot_chronos.sim.aloha_scripted import (
-        WELD_TORQUESCALE,
-        joint_environment,
-        load_physics,
-        mocap_environment,
-        scripted_episode,
-    )
-    from lerobot_chronos.sim.rendering import CameraRig
-
-    spec = get_task(task)
+    spec = task if isinstance(task, AlohaTask) else get_task(task)
     root = Path(root).expanduser().resolve()
     repo_id = repo_id or f"local/aloha_sim_{spec.name}_scripted"
     max_attempts = max_attempts if max_attempts is not None else 2 * num_episodes
@@ -182,13 +182,10 @@ def record_dataset(
             f"{root} already exists. Choose another --root, or pass --overwrite to replace it "
             "once the new recording is complete."
         )
-    cameras = list(cameras)
-    rig = None
-    if cameras:
-        render_physics = load_physics(spec.joint_scene)
-        rig = CameraRig(render_physics, cameras, image_height, image_width, render_quality)
-    elif render_quality not in RENDER_QUALITIES:
+    if render_quality not in RENDER_QUALITIES:
         raise ValueError(f"render quality must be one of {RENDER_QUALITIES}, got {render_quality!r}.")
+    cameras = list(cameras)
+    render = _image_renderer(spec, cameras, image_height, image_width, render_quality) if cameras else None
 
     root.parent.mkdir(parents=True, exist_ok=True)
     holder = Path(tempfile.mkdtemp(prefix=f".{root.name}.partial-", dir=root.parent))
@@ -208,24 +205,24 @@ def record_dataset(
         )
         mocap_env, joint_env = mocap_environment(spec), joint_environment(spec)
         kept, failed = [], []
-        bar = tqdm(total=num_episodes, desc=f"recording {spec.name}", unit="episode", disable=not progress)
         seed = start_seed
-        while len(kept) < num_episodes:
-            if len(kept) + len(failed) >= max_attempts:
-                raise RuntimeError(
-                    f"Only {len(kept)} of {num_episodes} episodes succeeded in {max_attempts} seeds "
-                    f"({start_seed}-{seed - 1}); raise --max-attempts or check the task's script."
-                )
-            episode = scripted_episode(spec, seed, mocap_env=mocap_env, joint_env=joint_env)
-            if episode.success:
-                _write_episode(dataset, spec, episode.replay, rig, environment_state)
-                kept.append(seed)
-                bar.update(1)
-            else:
-                failed.append(seed)
-            bar.set_postfix(seed=seed, failed=len(failed))
-            seed += 1
-        bar.close()
+        bar = tqdm(total=num_episodes, desc=f"recording {spec.name}", unit="episode", disable=not progress)
+        with bar:
+            while len(kept) < num_episodes:
+                if len(kept) + len(failed) >= max_attempts:
+                    raise RuntimeError(
+                        f"Only {len(kept)} of {num_episodes} episodes succeeded in {max_attempts} seeds "
+                        f"({start_seed}-{seed - 1}); raise --max-attempts or check the task's script."
+                    )
+                episode = scripted_episode(spec, seed, mocap_env=mocap_env, joint_env=joint_env)
+                if episode.success:
+                    _write_episode(dataset, spec, episode.replay, render, environment_state)
+                    kept.append(seed)
+                    bar.update(1)
+                else:
+                    failed.append(seed)
+                bar.set_postfix(seed=seed, failed=len(failed))
+                seed += 1
         dataset.finalize()
         sidecar = {
             "task": spec.name,
@@ -243,16 +240,19 @@ def record_dataset(
             "versions": {name: version(name) for name in ("lerobot", "gym-aloha", "mujoco", "dm-control")},
         }
         (staging / SIDECAR).write_text(json.dumps(sidecar, indent=2) + "\n")
+        _remove_empty_dirs(staging / "images")  # PNGs are embedded into the parquet files by now
         _move_into_place(staging, root, overwrite)
         completed = True
     finally:
-        if not completed:
-            if dataset is not None:
-                dataset.finalize()  # stops the image writer threads; the files are discarded below
-            logger.warning("Recording did not complete; %s was not written.", root)
-        shutil.rmtree(holder, ignore_errors=True)
+        try:
+            if not completed:
+                logger.warning("Recording did not complete; %s was not written.", root)
+                if dataset is not None:
+                    dataset.finalize()  # stops the image writer threads; their files are discarded below
+        finally:
+            shutil.rmtree(holder, ignore_errors=True)
 
-    summary = RecordSummary(
+    return RecordSummary(
         root=str(root),
         repo_id=repo_id,
         task=spec.name,
@@ -262,11 +262,30 @@ def record_dataset(
         failed_seeds=failed,
         seconds=time.perf_counter() - start,
     )
-    return summary
 
 
-def _write_episode(dataset, spec: AlohaTask, replay, rig, environment_state: bool) -> None:
-    physics = rig._cameras and None if rig is None else None  # noqa: F841 (placeholder removed below)
+def _image_renderer(
+    spec: AlohaTask, cameras: list[str], height: int, width: int, quality: RenderQuality
+) -> Callable[[np.ndarray], dict[str, np.ndarray]]:
+    """qpos -> {camera: image}. Images are rendered after a successful replay, from its configurations."""
+    physics = load_physics(spec.joint_scene, spec.asset_dirs)
+    rig = CameraRig(physics, cameras, height, width, quality)
+
+    def render(qpos: np.ndarray) -> dict[str, np.ndarray]:
+        set_configuration(physics, qpos)
+        return rig.render()
+
+    return render
+
+
+def _write_episode(
+    dataset: LeRobotDataset,
+    spec: AlohaTask,
+    replay: Replay,
+    render: Callable[[np.ndarray], dict[str, np.ndarray]] | None,
+    environment_state: bool,
+) -> None:
+    """Add one replayed episode; ``render(qpos)`` gives the frame's images, or is None for state only."""
     for t in range(len(replay.actions)):
         frame = {
             OBS_STATE: replay.states[t].astype(np.float32),
@@ -275,11 +294,21 @@ def _write_episode(dataset, spec: AlohaTask, replay, rig, environment_state: boo
         }
         if environment_state:
             frame[OBS_ENV_STATE] = replay.env_states[t].astype(np.float32)
-        if rig is not None:
-            for camera, image in rig.render_configuration(replay.qpos[t]).items():
+        if render is not None:
+            for camera, image in render(replay.qpos[t]).items():
                 frame[f"{OBS_IMAGES}.{camera}"] = image
         dataset.add_frame(frame)
     dataset.save_episode()
+
+
+def _remove_empty_dirs(folder: Path) -> None:
+    if not folder.is_dir():
+        return
+    for sub in sorted(folder.rglob("*"), key=lambda p: len(p.parts), reverse=True):
+        if sub.is_dir() and not any(sub.iterdir()):
+            sub.rmdir()
+    if not any(folder.iterdir()):
+        folder.rmdir()
 
 
 def _move_into_place(staging: Path, root: Path, overwrite: bool) -> None:
@@ -296,62 +325,76 @@ def build_parser() -> argparse.ArgumentParser:
         prog="lerobot-chronos-record",
         description=(
             "Record scripted ALOHA demonstrations (ACT's recipe: end-effector waypoints replayed in joint "
-            "space, failed replays skipped) as a LeRobotDataset v3. Rendering needs MUJOCO_GL (egl is "
-            "chosen when it is unset)."
+            "space, failed replays skipped) as a LeRobotDataset v3. Headless rendering uses MUJOCO_GL=egl "
+            "unless MUJOCO_GL is set."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    parser.add_argument("--task", choices=sorted(TASKS), default="transfer_cube")
-    parser.add_argument("--root", type=Path, required=True, help="dataset folder to create")
-    parser.add_argument("--repo-id", default=None, help="default: local/aloha_sim_<task>_scripted")
-    parser.add_argument("--num-episodes", type=int, default=50, help="successful episodes to record")
-    parser.add_argument("--start-seed", type=int, default=0, help="first seed; later seeds follow consecutively")
-    parser.add_argument("--max-attempts", type=int, default=None, help="seeds to try at most (2 x episodes)")
-    parser.add_argument(
-        "--cameras", nargs="*", default=[], metavar="CAMERA", help="e.g. top; none: state only, no rendering"
-    )
-    parser.add_argument("--image-size", type=int, nargs=2, default=(480, 640), metavar=("HEIGHT", "WIDTH"))
-    parser.add_argument("--render-quality", choices=RENDER_QUALITIES, default="fast")
-    parser.add_argument(
+    add = parser.add_argument
+    add("--task", choices=sorted(TASKS), default="transfer_cube", help="default: transfer_cube")
+    add("--root", type=Path, required=True, help="dataset folder to create (must not exist)")
+    add("--repo-id", help="repo id in the metadata (default: local/aloha_sim_<task>_scripted)")
+    add("--num-episodes", type=int, default=50, help="successful episodes to keep (default: 50)")
+    add("--start-seed", type=int, default=0, help="first seed; the next ones follow (default: 0)")
+    add("--max-attempts", type=int, help="seeds to try at most (default: 2 x --num-episodes)")
+    add("--cameras", nargs="*", default=[], metavar="CAMERA", help="e.g. top (default: none, no rendering)")
+    add("--image-size", type=int, nargs=2, default=(480, 640), metavar=("H", "W"), help="default: 480 640")
+    add("--render-quality", choices=RENDER_QUALITIES, default="fast", help="default: fast")
+    add(
         "--environment-state",
         action=argparse.BooleanOptionalAction,
         default=True,
-        help="record observation.environment_state (object poses)",
+        help="record observation.environment_state, the object poses (default: on)",
     )
-    parser.add_argument("--overwrite", action="store_true", help="replace an existing --root once done")
-    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add("--overwrite", action="store_true", help="replace an existing --root once done")
+    add("--no-progress", action="store_true", help="hide the progress bar")
     return parser
+
+
+@contextlib.contextmanager
+def _cli_logging():
+    """Send this package's INFO messages to stdout while the CLI runs (the root logger shows WARNING+)."""
+    package = logging.getLogger("lerobot_chronos")
+    handler = logging.StreamHandler(sys.stdout)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    saved = package.level, package.propagate
+    package.addHandler(handler)
+    package.setLevel(logging.INFO)
+    package.propagate = False
+    try:
+        yield
+    finally:
+        package.removeHandler(handler)
+        package.setLevel(saved[0])
+        package.propagate = saved[1]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stdout)
-    if args.cameras and "MUJOCO_GL" not in os.environ:
-        os.environ["MUJOCO_GL"] = "egl"
-        logger.info("MUJOCO_GL is unset: rendering headless with MUJOCO_GL=egl.")
-    try:
-        summary = record_dataset(
-            task=args.task,
-            root=args.root,
-            repo_id=args.repo_id,
-            num_episodes=args.num_episodes,
-            start_seed=args.start_seed,
-            max_attempts=args.max_attempts,
-            cameras=args.cameras,
-            image_height=args.image_size[0],
-            image_width=args.image_size[1],
-            render_quality=args.render_quality,
-            environment_state=args.environment_state,
-            overwrite=args.overwrite,
-            progress=not args.no_progress,
-        )
-    except (FileExistsError, ValueError, RuntimeError) as err:
-        logger.error("lerobot-chronos-record: %s", err)
-        return 1
-    except KeyboardInterrupt:
-        logger.error("lerobot-chronos-record: interrupted; nothing was written to %s.", args.root)
-        return 130
-    logger.info(summary.describe())
+    datasets.disable_progress_bars()  # one bar per saved episode otherwise
+    with _cli_logging():
+        try:
+            summary = record_dataset(
+                task=args.task,
+                root=args.root,
+                repo_id=args.repo_id,
+                num_episodes=args.num_episodes,
+                start_seed=args.start_seed,
+                max_attempts=args.max_attempts,
+                cameras=args.cameras,
+                image_height=args.image_size[0],
+                image_width=args.image_size[1],
+                render_quality=args.render_quality,
+                environment_state=args.environment_state,
+                overwrite=args.overwrite,
+                progress=not args.no_progress,
+            )
+        except (FileExistsError, ValueError, RuntimeError) as err:
+            logger.error("lerobot-chronos-record: %s", err)
+            return 1
+        except KeyboardInterrupt:
+            logger.error("lerobot-chronos-record: interrupted; nothing was written to %s.", args.root)
+            return 130
+        logger.info(summary.describe())
     return 0
 
 

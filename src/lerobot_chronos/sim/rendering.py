@@ -58,7 +58,9 @@ class CameraRig:
         self.quality = quality
         self.height, self.width = height, width
         self._flags = dict(_FAST_FLAGS) if quality == "fast" else None
-        self._cameras = {name: engine.Camera(physics, height=height, width=width, camera_id=name) for name in cameras}
+        self._cameras = {
+            name: engine.Camera(physics, height=height, width=width, camera_id=name) for name in cameras
+        }
 
     @property
     def cameras(self) -> list[str]:
