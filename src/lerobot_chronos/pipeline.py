@@ -1,0 +1,77 @@
+"""Record -> lerobot-train -> lerobot-eval as subprocesses of the real commands, timed and logged.
+
+Used by ``scripts/demo.py`` (the main job) and ``benchmarks/aloha_success.py`` (Chronos beside ACT and
+Diffusion Policy on the same data); nothing here re-implements a LeRobot entry point.
+"""
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+BIN = Path(sys.executable).parent
+
+# A CPU-sized Chronos (the config's defaults are the paper's 0.3B GPU model).
+CHRONOS_CPU_FLAGS = {
+    "token_dim": 128,
+    "proprio_dim": 64,
+    "ssm_layers": 2,
+    "ssm_state_dim": 32,
+    "ssm_head_dim": 32,
+    "condition_dim": 128,
+    "generator_dim": 256,
+    "generator_blocks": 2,
+    "bridge_hidden_dim": 256,
+    "optimizer_lr": 1e-3,
+    "scheduler_warmup_steps": 50,
+    "max_episode_length": 400,
+}
+
+
+def run_stage(stage: str, cmd: list[str], log: Path) -> float:
+    """Run one command with its output in ``log``; exit with the log's tail if it fails. Returns seconds."""
+    print(f"\n=== {stage}: {' '.join(cmd)}", flush=True)
+    start = time.monotonic()
+    with log.open("w") as f:
+        result = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    elapsed = time.monotonic() - start
+    if result.returncode != 0:
+        sys.exit(f"{stage} failed (exit {result.returncode}) after {elapsed:.0f} s; see {log}\n{log.read_text()[-3000:]}")
+    print(f"    done in {elapsed:.0f} s (log: {log})", flush=True)
+    return elapsed
+
+
+def record_command(task: str, root: Path, repo_id: str, episodes: int, cameras: list[str]) -> list[str]:
+    cmd = [str(BIN / "lerobot-chronos-record"), "--task", task, "--root", str(root), "--repo-id", repo_id,
+           "--num-episodes", str(episodes), "--no-progress"]
+    if cameras:
+        cmd += ["--cameras", *cameras, "--image-size", "240", "320"]
+    return cmd
+
+
+def train_command(policy_type: str, policy_flags: dict, repo_id: str, root: Path, out: Path, steps: int,
+                  batch_size: int, seed: int = 0) -> list[str]:
+    return [str(BIN / "lerobot-train"), f"--policy.type={policy_type}", f"--dataset.repo_id={repo_id}",
+            f"--dataset.root={root}", "--policy.push_to_hub=false", "--policy.device=cpu",
+            *(f"--policy.{k}={v}" for k, v in policy_flags.items()), f"--batch_size={batch_size}",
+            f"--steps={steps}", f"--save_freq={steps}", "--log_freq=50", "--num_workers=1",
+            f"--output_dir={out}", "--wandb.enable=false", f"--seed={seed}"]
+
+
+def eval_command(checkpoint: Path, task: str, cameras: list[str], out: Path, episodes: int, batch_size: int,
+                 seed: int) -> list[str]:
+    cmd = [str(BIN / "lerobot-eval"), f"--policy.path={checkpoint}", "--env.type=chronos_aloha",
+           f"--env.task={task}", f"--env.cameras=[{','.join(cameras)}]",
+           "--env.visualization_height=240", "--env.visualization_width=320",
+           f"--eval.n_episodes={episodes}", f"--eval.batch_size={batch_size}", f"--seed={seed}",
+           f"--output_dir={out}", "--policy.device=cpu"]
+    if cameras:
+        cmd += ["--env.observation_height=240", "--env.observation_width=320"]
+    return cmd
+
+
+def success_rate(eval_dir: Path) -> float:
+    """Percent of successful episodes in lerobot-eval's eval_info.json."""
+    return json.loads((eval_dir / "eval_info.json").read_text())["overall"]["pc_success"]
