@@ -28,7 +28,7 @@ def main() -> None:
     parser.add_argument("--task", default="transfer_cube", choices=["transfer_cube", "insertion"])
     parser.add_argument("--episodes", type=int, default=20, help="demonstrations to record (seeds 0, 1, ...)")
     parser.add_argument("--cameras", nargs="*", default=[], help="e.g. top (default: state only)")
-    parser.add_argument("--steps", type=int, default=1000, help="lerobot-train steps")
+    parser.add_argument("--steps", type=int, default=500, help="lerobot-train steps")
     parser.add_argument("--batch-size", type=int, default=2, help="whole episodes per training step")
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--eval-batch-size", type=int, default=5)
