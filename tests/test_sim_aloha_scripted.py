@@ -105,4 +105,4 @@ def test_reward_matches_gym_aloha(task, stock):
 def test_get_task_names_the_known_tasks():
     assert get_task("insertion") is INSERTION
     with pytest.raises(ValueError, match="known tasks"):
-        get_task("put_back")
+        get_task("no_such_task")

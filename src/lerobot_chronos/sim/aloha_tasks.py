@@ -298,3 +298,8 @@ def get_task(name: str) -> AlohaTask:
         return TASKS[name]
     except KeyError:
         raise ValueError(f"Unknown ALOHA task {name!r}; known tasks: {sorted(TASKS)}.") from None
+
+
+# The memory-dependent tasks (put-back, swap) are built from the definitions above and add
+# themselves to TASKS; imported last for that reason.
+from lerobot_chronos.sim import memory_tasks as _memory_tasks  # noqa: E402, F401

@@ -1,0 +1,277 @@
+"""Memory-dependent tasks: aliasing by construction, expert success, rewards, recording, env configs.
+
+For each task, two moments from different histories have observations that match to tolerance
+while the expert's next actions differ (the paper's observation aliasing), and the expert
+succeeds. Success rates over many seeds are measured outside the tests (stated in the docstrings
+of ``memory_tasks`` and ``hidden_goal``); here one or two seeds per task keep the file at seconds.
+"""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from lerobot.datasets import LeRobotDataset
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
+
+from lerobot_chronos.sim import aloha_scripted, hidden_goal, memory_envs, memory_tasks, record
+from lerobot_chronos.sim.aloha_tasks import get_task
+from lerobot_chronos.sim.env_configs import ChronosAlohaEnvConfig
+from lerobot_chronos.sim.memory_tasks import PUT_BACK, PUT_BACK_PADS, SWAP, SWAP_PADS, home_frames, with_variant
+
+SEED = 0
+OBS_ATOL = 0.01  # rad / m; measured differences at the aliased moments are below 0.004
+ACTION_GAP = 0.3  # rad; the expert's next moves differ by about 0.6
+
+
+def _observation(replay: aloha_scripted.Replay, frame: int) -> np.ndarray:
+    return np.concatenate([replay.states[frame], replay.env_states[frame]])
+
+
+@pytest.fixture(scope="module")
+def put_back_episodes():
+    """Seed 0 from each origin pad: the same offset on its pad, different histories."""
+    mocap_env, joint_env = aloha_scripted.mocap_environment(PUT_BACK), aloha_scripted.joint_environment(PUT_BACK)
+    return [
+        aloha_scripted.scripted_episode(with_variant(PUT_BACK, origin), SEED, mocap_env, joint_env)
+        for origin in range(3)
+    ]
+
+
+@pytest.fixture(scope="module")
+def swap_episodes():
+    """Seed 0 in both layouts (red on pad 0 / on pad 1), same offsets."""
+    mocap_env, joint_env = aloha_scripted.mocap_environment(SWAP), aloha_scripted.joint_environment(SWAP)
+    return [
+        aloha_scripted.scripted_episode(with_variant(SWAP, layout), SEED, mocap_env, joint_env) for layout in range(2)
+    ]
+
+
+def test_tasks_are_registered_with_the_recorder_and_env_config():
+    assert get_task("put_back") is PUT_BACK and get_task("swap") is SWAP
+    assert "put_back" in record.build_parser().parse_args(["--task", "put_back", "--root", "x"]).task
+    for task, dim in ((PUT_BACK, 7), (SWAP, 14)):
+        cfg = ChronosAlohaEnvConfig(task=task.name)
+        assert cfg.features["environment_state"].shape == (dim,)
+        assert memory_envs.ALOHA_GYM_IDS[task.name] in gym.registry
+    assert PUT_BACK.episode_length <= 400 and SWAP.episode_length <= 400
+
+
+def test_scenes_match_the_pad_constants():
+    for task, pads, blocks in ((PUT_BACK, PUT_BACK_PADS, ["block"]), (SWAP, SWAP_PADS, ["red_block", "blue_block"])):
+        for scene in (task.joint_scene, task.mocap_scene):
+            physics = aloha_scripted.load_physics(scene, task.asset_dirs)
+            for name, xy in pads.items():
+                np.testing.assert_allclose(physics.named.model.geom_pos[memory_tasks.pad_geom(name)][:2], xy)
+            free_joints = range(16, 16 + len(blocks))  # after the arms' 16 joints
+            assert [physics.model.id2name(physics.model.jnt_bodyid[j], "body") for j in free_joints] == blocks
+
+
+def test_put_back_is_memory_dependent_and_the_expert_succeeds(put_back_episodes):
+    """After the first move and the rest at home, the three origins look the same; the next moves differ."""
+    assert all(episode.success for episode in put_back_episodes)
+    frame = home_frames("put_back")[0]
+    observations = [_observation(episode.replay, frame) for episode in put_back_episodes]
+    for other in observations[1:]:
+        np.testing.assert_allclose(other, observations[0], atol=OBS_ATOL)
+    # Not trivially: the observation holds the block on the middle pad, the arm at home.
+    offset = put_back_episodes[0].replay.env_states[0][:2] - PUT_BACK_PADS["origin_0"]
+    np.testing.assert_allclose(observations[0][14:16], PUT_BACK_PADS["middle"] + offset, atol=0.003)
+    next_move = slice(frame + 1, frame + 1 + memory_tasks.MOVE.total)
+    actions = [episode.replay.actions[next_move] for episode in put_back_episodes]
+    for i in range(3):
+        for j in range(i + 1, 3):
+            assert np.abs(actions[i] - actions[j]).max() > ACTION_GAP
+    # And the block ends where it started.
+    for episode in put_back_episodes:
+        np.testing.assert_allclose(episode.replay.env_states[-1][:2], episode.replay.env_states[0][:2], atol=0.005)
+
+
+def test_swap_is_memory_dependent_and_the_expert_succeeds(swap_episodes):
+    """Layout A after its first move is layout B after its second: the expert moves blue in A, red in B."""
+    a, b = swap_episodes
+    assert a.success and b.success
+    frames = home_frames("swap")
+    obs_a, obs_b = _observation(a.replay, frames[0]), _observation(b.replay, frames[1])
+    np.testing.assert_allclose(obs_a, obs_b, atol=OBS_ATOL)
+    red_offset = a.replay.env_states[0][:2] - SWAP_PADS["pad_0"]
+    np.testing.assert_allclose(obs_a[14:16], SWAP_PADS["buffer"] + red_offset, atol=0.003)  # red on the buffer
+    gap = np.abs(a.replay.actions[frames[0] + 1 : frames[0] + 60] - b.replay.actions[frames[1] + 1 : frames[1] + 60])
+    assert gap.max() > ACTION_GAP
+
+
+@pytest.fixture(scope="module")
+def sampled_episodes():
+    """Seed 1 of each task, its scene drawn by the task's own sampler (as the recorder and the env do)."""
+    return {task.name: aloha_scripted.scripted_episode(task, 1) for task in (PUT_BACK, SWAP)}
+
+
+def test_expert_succeeds_from_sampled_scenes(sampled_episodes):
+    assert all(episode.success for episode in sampled_episodes.values())
+
+
+def test_put_back_reward_locks_after_a_wrong_pad():
+    env = aloha_scripted.joint_environment(PUT_BACK)
+    poses = memory_tasks.put_back_poses(0, origin=1)
+    env.task.set_object_poses(poses)
+    env.reset()
+    reward = PUT_BACK.make_reward(poses)
+    physics = env.physics
+
+    def put(xy, z=memory_tasks.BLOCK_HALF_SIZE):
+        physics.data.qpos[16:19] = [xy[0], xy[1], z]
+        physics.forward()
+        return reward(physics)
+
+    assert put(PUT_BACK_PADS["origin_1"]) == 0
+    assert put(PUT_BACK_PADS["origin_1"], z=0.1) == 1  # lifted
+    assert put(PUT_BACK_PADS["middle"]) == 2
+    assert put(PUT_BACK_PADS["middle"], z=0.1) == 3
+    assert put(PUT_BACK_PADS["origin_2"]) == 3  # a wrong pad: locked
+    assert put(PUT_BACK_PADS["origin_1"]) == 3
+    fresh = PUT_BACK.make_reward(poses)  # a new episode, the right sequence
+    for xy, z in ((PUT_BACK_PADS["origin_1"], 0.1), (PUT_BACK_PADS["middle"], 0.02), (PUT_BACK_PADS["middle"], 0.1)):
+        physics.data.qpos[16:19] = [xy[0], xy[1], z]
+        physics.forward()
+        fresh(physics)
+    physics.data.qpos[16:19] = [*PUT_BACK_PADS["origin_1"], 0.02]
+    physics.forward()
+    assert fresh(physics) == PUT_BACK.max_reward
+
+
+def test_swap_reward_requires_red_first():
+    env = aloha_scripted.joint_environment(SWAP)
+    poses = memory_tasks.swap_poses(0, layout=0)  # red on pad 0, blue on pad 1
+    env.task.set_object_poses(poses)
+    env.reset()
+    physics = env.physics
+
+    def place(reward, red, blue):
+        physics.data.qpos[16:19] = [*red, memory_tasks.BLOCK_HALF_SIZE]
+        physics.data.qpos[23:26] = [*blue, memory_tasks.BLOCK_HALF_SIZE]
+        physics.forward()
+        return reward(physics)
+
+    good = SWAP.make_reward(poses)
+    assert place(good, SWAP_PADS["pad_0"], SWAP_PADS["pad_1"]) == 0
+    assert place(good, SWAP_PADS["buffer"], SWAP_PADS["pad_1"]) == 1
+    assert place(good, SWAP_PADS["buffer"], SWAP_PADS["pad_0"]) == 2
+    assert place(good, SWAP_PADS["pad_1"], SWAP_PADS["pad_0"]) == 4
+    blue_first = SWAP.make_reward(poses)
+    assert place(blue_first, SWAP_PADS["pad_0"], SWAP_PADS["buffer"]) == 0
+    assert place(blue_first, SWAP_PADS["pad_1"], SWAP_PADS["pad_0"]) == 0  # swapped, but in the wrong order
+
+
+def test_blocks_land_where_planned(put_back_episodes, swap_episodes):
+    """The replay compensation holds: moves before an aliased moment put their block within 3 mm of
+    the plan, unrotated; the last move (a middle->origin_1 landing varies by +-5 mm over seeds) within 1 cm."""
+    for name, episodes in (("put_back", put_back_episodes), ("swap", swap_episodes)):
+        spec = memory_tasks.SPECS[name]
+        for episode in episodes:
+            states = episode.replay.env_states
+            start = states[0]
+            moves = spec.moves(start)
+            for k, ((block, move), frame) in enumerate(zip(moves, home_frames(name), strict=True)):
+                pose = states[min(frame, len(states) - 1), 7 * block : 7 * block + 7]
+                xy = start[7 * block : 7 * block + 2]
+                planned = spec.pads[move.target] + xy - spec.pads[memory_tasks.nearest_pad(xy, spec.pads)]
+                tolerance = 0.003 if k < len(moves) - 1 else 0.01
+                assert np.abs(pose[:2] - planned).max() < tolerance, (name, move)
+                assert abs(memory_tasks.yaw(pose[3:])) < np.deg2rad(1.0), (name, move)
+
+
+@pytest.mark.parametrize("task", [PUT_BACK, SWAP], ids=lambda task: task.name)
+def test_gym_env_replays_the_expert_to_success(task, sampled_episodes):
+    """The env lerobot-eval steps (reward with episode memory, built at each reset) counts the success."""
+    env = gym.make(memory_envs.ALOHA_GYM_IDS[task.name])
+    episode = sampled_episodes[task.name]
+    for _ in range(2):  # twice: the reward's memory must start afresh at every reset
+        observation, _ = env.reset(seed=1)
+        np.testing.assert_array_equal(observation["environment_state"], episode.replay.env_states[0])
+        for t, action in enumerate(episode.replay.actions):  # noqa: B007  (t is checked below)
+            _, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                break
+        assert terminated and info["is_success"] and t < task.episode_length - 1
+    env.close()
+
+
+def test_put_back_records_a_dataset_that_lerobot_loads(tmp_path):
+    summary = record.record_dataset("put_back", tmp_path / "pb", num_episodes=1, start_seed=SEED, progress=False)
+    ds = LeRobotDataset(summary.repo_id, root=tmp_path / "pb")
+    assert ds.num_episodes == 1 and len(ds) == PUT_BACK.episode_length
+    assert tuple(ds.meta.features[OBS_ENV_STATE]["shape"]) == (7,)
+    assert ds.meta.features[OBS_ENV_STATE]["names"][:3] == ["block_x", "block_y", "block_z"]
+    frame = ds[0]
+    assert frame[OBS_STATE].shape == (14,) and frame[ACTION].shape == (14,)
+    assert frame["task"] == PUT_BACK.description
+
+
+# ---------------------------------------------------------------------------------------------
+# Hidden-goal PointMaze.
+
+
+@pytest.fixture(scope="module")
+def maze_env():
+    env = hidden_goal.HiddenGoalMazeEnv()
+    yield env
+    env.close()
+
+
+def test_hidden_goal_is_memory_dependent_and_the_expert_succeeds(maze_env):
+    """Same seed, goals left and right: identical observations once the goal is hidden, until the junction."""
+    left = hidden_goal.expert_episode(SEED, maze_env, goal=0)
+    right = hidden_goal.expert_episode(SEED, maze_env, goal=2)
+    assert left.success and right.success
+    visible = maze_env.goal_visible_steps
+    assert (left.env_states[:visible, 2] == 1).all() and not left.env_states[visible:].any()
+    assert not np.allclose(left.env_states[0], right.env_states[0])  # the goals were shown, and differ
+    switch = left.switch_step
+    assert switch == right.switch_step and switch > visible + 50  # remembered for 50+ steps
+    np.testing.assert_array_equal(left.states[visible : switch + 1], right.states[visible : switch + 1])
+    np.testing.assert_array_equal(left.env_states[visible : switch + 1], right.env_states[visible : switch + 1])
+    gap = np.abs(left.actions[switch : switch + 20] - right.actions[switch : switch + 20]).max()
+    assert gap > 0.5
+    assert len(left.actions) <= hidden_goal.EPISODE_LENGTH
+
+
+def test_hidden_goal_wrong_arm_ends_the_episode(maze_env):
+    episode = hidden_goal.expert_episode(SEED, maze_env, goal=0)  # the expert turns left ...
+    maze_env.reset(seed=SEED, options={"goal": 2})  # ... but the goal is on the right
+    for t, action in enumerate(episode.actions):  # noqa: B007  (t is checked below)
+        _, _, terminated, _, info = maze_env.step(action)
+        if terminated:
+            break
+    assert terminated and not info["is_success"] and t < len(episode.actions) - 1
+
+
+def test_maze_env_config_and_gym_id():
+    cfg = memory_envs.ChronosMazeEnvConfig()
+    assert cfg.features["environment_state"].shape == (3,) and cfg.features["agent_pos"].shape == (4,)
+    env = gym.make(cfg.gym_id, **cfg.gym_kwargs)
+    observation, _ = env.reset(seed=3)
+    assert observation["agent_pos"].shape == (4,) and observation["environment_state"][2] == 1.0
+    assert env.unwrapped.goal_arm == hidden_goal.goal_index(3)
+    env.close()
+    with pytest.raises(ValueError, match="cameras"):
+        memory_envs.ChronosMazeEnvConfig(cameras=["front"])
+
+
+def test_maze_images_hide_the_goal_marker():
+    env = hidden_goal.HiddenGoalMazeEnv(cameras=["top"], observation_height=64, observation_width=64)
+    observation, _ = env.reset(seed=SEED)
+    shown = observation["pixels"]["top"]
+    assert shown.shape == (64, 64, 3) and shown.dtype == np.uint8
+    for _ in range(env.goal_visible_steps):
+        observation, *_ = env.step(np.zeros(2))
+    hidden = observation["pixels"]["top"]
+    red = lambda image: int(((image[..., 0] > 150) & (image[..., 1] < 80) & (image[..., 2] < 80)).sum())  # noqa: E731
+    assert red(shown) > 0 and red(hidden) == 0
+    env.close()
+
+
+def test_maze_records_a_dataset_that_lerobot_loads(tmp_path):
+    summary = hidden_goal.record_dataset(tmp_path / "maze", num_episodes=2, start_seed=SEED, progress=False)
+    ds = LeRobotDataset(summary.repo_id, root=tmp_path / "maze")
+    assert ds.num_episodes == 2 and ds.fps == hidden_goal.FPS and len(ds) == summary.num_frames
+    assert tuple(ds.meta.features[OBS_STATE]["shape"]) == (4,) and tuple(ds.meta.features[ACTION]["shape"]) == (2,)
+    first = ds[0]
+    assert first[OBS_ENV_STATE][2] == 1.0 and ds[hidden_goal.GOAL_VISIBLE_STEPS][OBS_ENV_STATE].abs().sum() == 0
