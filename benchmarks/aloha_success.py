@@ -1,4 +1,5 @@
-"""Chronos beside LeRobot's ACT and Diffusion Policy on the same scripted ALOHA demonstrations, state only
+"""Chronos beside LeRobot's ACT and Diffusion Policy on the same scripted ALOHA demonstrations (the paper's
+precision tasks transfer-cube and insertion, and the memory tasks put-back and swap), state only
 (observation.state + observation.environment_state), trained with lerobot-train and evaluated with
 lerobot-eval. One (task, policy) pair per call so that long runs can be split; each writes
 benchmarks/results/aloha_<task>_<policy>.json, and --table prints the markdown table of all results.
@@ -33,6 +34,7 @@ from lerobot_chronos.pipeline import (
     success_rate,
     train_command,
 )
+from lerobot_chronos.sim.aloha_tasks import get_task
 
 RESULTS = Path(__file__).parent / "results"
 ENV_NORMALIZATION = '{"VISUAL": "MEAN_STD", "STATE": "MEAN_STD", "ENV": "MEAN_STD", "ACTION": "MEAN_STD"}'
@@ -64,6 +66,8 @@ def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, e
     if not (data / "meta" / "info.json").exists():
         record_seconds = run_stage("record", record_command(task, data, repo_id, episodes, []), work / f"record_{task}.log")
     flags, batch_size = POLICIES[policy]
+    if policy == "chronos":  # the episode window matches the task's episode length
+        flags = {**flags, "max_episode_length": get_task(task).episode_length}
     train_dir, eval_dir = work / f"train_{task}_{policy}", work / f"eval_{task}_{policy}"
     for d in (train_dir, eval_dir):
         if d.exists():
@@ -101,7 +105,7 @@ def table() -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--task", choices=["transfer_cube", "insertion"])
+    parser.add_argument("--task", choices=["transfer_cube", "insertion", "put_back", "swap"])
     parser.add_argument("--policy", choices=sorted(POLICIES))
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--steps", type=int, default=1000)
