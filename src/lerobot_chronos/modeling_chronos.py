@@ -185,7 +185,6 @@ class ChronosPolicy(PreTrainedPolicy):
     def __init__(self, config: ChronosConfig, dataset_stats=None, **kwargs):
         super().__init__(config)
         config.validate_features()
-        self.config = config
         self.model = ChronosModel(config)
         self.reset()
 
