@@ -2,7 +2,7 @@
 precision tasks transfer-cube and insertion, and the memory tasks put-back and swap), state only
 (observation.state + observation.environment_state), trained with lerobot-train and evaluated with
 lerobot-eval. One (task, policy) pair per call so that long runs can be split; each writes
-benchmarks/results/aloha_<task>_<policy>.json, and --table prints the markdown table of all results.
+benchmarks/results/aloha_<task>_<policy>_<steps>steps.json, and --table prints the markdown table of all results.
 
     .venv/bin/python benchmarks/aloha_success.py --task transfer_cube --policy chronos
     .venv/bin/python benchmarks/aloha_success.py --table
@@ -121,7 +121,7 @@ def main() -> None:
         parser.error("--task and --policy are required (or --table)")
     result = run(args.task, args.policy, args.episodes, args.steps, args.eval_episodes, args.eval_seed, args.work)
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / f"aloha_{args.task}_{args.policy}.json").write_text(json.dumps(result, indent=2) + "\n")
+    (RESULTS / f"aloha_{args.task}_{args.policy}_{args.steps}steps.json").write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2))
 
 
