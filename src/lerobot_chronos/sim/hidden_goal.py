@@ -441,8 +441,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     import datasets
 
     datasets.disable_progress_bars()  # one bar per saved episode otherwise
-    try:
-        summary = record_dataset(
+    from lerobot_chronos.sim.record import run_recorder_cli
+
+    return run_recorder_cli(
+        "lerobot-chronos-record-maze",
+        args.root,
+        lambda: record_dataset(
             root=args.root,
             repo_id=args.repo_id,
             num_episodes=args.num_episodes,
@@ -453,15 +457,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             image_width=args.image_size[1],
             overwrite=args.overwrite,
             progress=not args.no_progress,
-        )
-    except (FileExistsError, ValueError, RuntimeError) as err:
-        logger.error("lerobot-chronos-record-maze: %s", err)
-        return 1
-    except KeyboardInterrupt:
-        logger.error("lerobot-chronos-record-maze: interrupted; nothing was written to %s.", args.root)
-        return 130
-    logger.info(summary.describe())
-    return 0
+        ),
+    )
 
 
 if __name__ == "__main__":

@@ -372,8 +372,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     datasets.disable_progress_bars()  # one bar per saved episode otherwise
     with _cli_logging():
-        try:
-            summary = record_dataset(
+        return run_recorder_cli(
+            "lerobot-chronos-record",
+            args.root,
+            lambda: record_dataset(
                 task=args.task,
                 root=args.root,
                 repo_id=args.repo_id,
@@ -387,14 +389,21 @@ def main(argv: Sequence[str] | None = None) -> int:
                 environment_state=args.environment_state,
                 overwrite=args.overwrite,
                 progress=not args.no_progress,
-            )
-        except (FileExistsError, ValueError, RuntimeError) as err:
-            logger.error("lerobot-chronos-record: %s", err)
-            return 1
-        except KeyboardInterrupt:
-            logger.error("lerobot-chronos-record: interrupted; nothing was written to %s.", args.root)
-            return 130
-        logger.info(summary.describe())
+            ),
+        )
+
+
+def run_recorder_cli(prog: str, root: Path, record: Callable[[], RecordSummary]) -> int:
+    """A recorder console script's exit code: 0 with the summary logged, 1 with the error, 130 on Ctrl-C."""
+    try:
+        summary = record()
+    except (FileExistsError, ValueError, RuntimeError) as err:
+        logger.error("%s: %s", prog, err)
+        return 1
+    except KeyboardInterrupt:
+        logger.error("%s: interrupted; nothing was written to %s.", prog, root)
+        return 130
+    logger.info(summary.describe())
     return 0
 
 
