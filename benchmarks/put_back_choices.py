@@ -2,6 +2,8 @@
 memory failure (wrong pad) from an execution failure (right pad, not placed) in the success rate.
 
     .venv/bin/python benchmarks/put_back_choices.py --policy PATH --seeds 1000 1019
+
+PATH is any LeRobot policy checkpoint (Chronos, ACT, Diffusion, ...) trained on put-back state observations.
 """
 
 import argparse
@@ -11,9 +13,9 @@ import gymnasium as gym
 import numpy as np
 import torch
 from lerobot.envs.utils import preprocess_observation
-from lerobot.policies.factory import make_pre_post_processors
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
-from lerobot_chronos.modeling_chronos import ChronosPolicy
 from lerobot_chronos.sim.env_configs import GYM_ID
 from lerobot_chronos.sim.memory_tasks import PUT_BACK_PADS, nearest_pad, put_back_origin, put_back_poses
 
@@ -23,7 +25,8 @@ def main() -> None:
     parser.add_argument("--policy", required=True)
     parser.add_argument("--seeds", type=int, nargs=2, default=[1000, 1019], help="first and last seed")
     args = parser.parse_args()
-    policy = ChronosPolicy.from_pretrained(args.policy)
+    policy = get_policy_class(PreTrainedConfig.from_pretrained(args.policy).type).from_pretrained(args.policy)
+    policy.eval()
     pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
     env = gym.make(GYM_ID, task="put_back")
     outcomes = Counter()

@@ -1,6 +1,6 @@
 """Record -> lerobot-train -> lerobot-eval as subprocesses of the real commands, timed and logged.
 
-Used by ``scripts/demo.py`` (the main job) and ``benchmarks/aloha_success.py`` (Chronos beside ACT and
+Used by ``scripts/demo.py`` (the main job) and ``benchmarks/task_success.py`` (Chronos beside ACT and
 Diffusion Policy on the same data); nothing here re-implements a LeRobot entry point.
 """
 
@@ -10,6 +10,9 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+from lerobot_chronos.sim import hidden_goal
+from lerobot_chronos.sim.aloha_tasks import get_task
 
 BIN = Path(sys.executable).parent
 
@@ -43,11 +46,25 @@ def run_stage(stage: str, cmd: list[str], log: Path) -> float:
     return elapsed
 
 
+MAZE_TASK = "hidden_goal_maze"
+
+
+def episode_length(task: str) -> int:
+    """Control steps of one episode of ``task`` (an ALOHA task name or ``hidden_goal_maze``)."""
+    return hidden_goal.EPISODE_LENGTH if task == MAZE_TASK else get_task(task).episode_length
+
+
 def record_command(task: str, root: Path, repo_id: str, episodes: int, cameras: list[str]) -> list[str]:
-    cmd = [str(BIN / "lerobot-chronos-record"), "--task", task, "--root", str(root), "--repo-id", repo_id,
-           "--num-episodes", str(episodes), "--no-progress"]
+    """``lerobot-chronos-record`` for the ALOHA tasks, ``lerobot-chronos-record-maze`` for the maze."""
+    if task == MAZE_TASK:
+        cmd = [str(BIN / "lerobot-chronos-record-maze")]
+        image_size = ["240", "240"]
+    else:
+        cmd = [str(BIN / "lerobot-chronos-record"), "--task", task]
+        image_size = ["240", "320"]
+    cmd += ["--root", str(root), "--repo-id", repo_id, "--num-episodes", str(episodes), "--no-progress"]
     if cameras:
-        cmd += ["--cameras", *cameras, "--image-size", "240", "320"]
+        cmd += ["--cameras", *cameras, "--image-size", *image_size]
     return cmd
 
 
@@ -62,14 +79,17 @@ def train_command(policy_type: str, policy_flags: dict, repo_id: str, root: Path
 
 def eval_command(checkpoint: Path, task: str, cameras: list[str], out: Path, episodes: int, batch_size: int,
                  seed: int) -> list[str]:
-    cmd = [str(BIN / "lerobot-eval"), f"--policy.path={checkpoint}", "--env.type=chronos_aloha",
-           f"--env.task={task}", f"--env.cameras=[{','.join(cameras)}]",
-           "--env.visualization_height=240", "--env.visualization_width=320",
-           f"--eval.n_episodes={episodes}", f"--eval.batch_size={batch_size}", f"--seed={seed}",
-           f"--output_dir={out}", "--policy.device=cpu"]
-    if cameras:
-        cmd += ["--env.observation_height=240", "--env.observation_width=320"]
-    return cmd
+    """``lerobot-eval`` on this package's env config of ``task``, images at the recorder's size."""
+    if task == MAZE_TASK:
+        env = ["--env.type=chronos_maze"]
+        image_size = [] if not cameras else ["--env.observation_height=240", "--env.observation_width=240"]
+    else:
+        env = ["--env.type=chronos_aloha", f"--env.task={task}", "--env.visualization_height=240",
+               "--env.visualization_width=320"]
+        image_size = [] if not cameras else ["--env.observation_height=240", "--env.observation_width=320"]
+    return [str(BIN / "lerobot-eval"), f"--policy.path={checkpoint}", *env, f"--env.cameras=[{','.join(cameras)}]",
+            *image_size, f"--eval.n_episodes={episodes}", f"--eval.batch_size={batch_size}", f"--seed={seed}",
+            f"--output_dir={out}", "--policy.device=cpu"]
 
 
 def success_rate(eval_dir: Path) -> float:

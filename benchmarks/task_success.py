@@ -1,0 +1,167 @@
+"""Chronos beside LeRobot's ACT and Diffusion Policy on the same scripted demonstrations: the paper's ALOHA
+precision tasks (transfer_cube, insertion) and this package's memory tasks (put_back, swap,
+hidden_goal_maze), state only (observation.state + observation.environment_state), trained with
+lerobot-train and evaluated with lerobot-eval. One (task, policy) pair per call so that long runs can be
+split; each writes benchmarks/results/<task>_<policy>_<steps>steps.json, and --table prints the markdown
+table of all results.
+
+    .venv/bin/python benchmarks/task_success.py --task transfer_cube --policy chronos
+    .venv/bin/python benchmarks/task_success.py --task put_back --policy chronos --steps 5000 --resume
+    .venv/bin/python benchmarks/task_success.py --table
+
+--resume continues the pair's training run in --work from its last checkpoint to --steps with lerobot-train's
+own --resume: same data order, weights and optimizer moments as one uninterrupted run, but LeRobot fits the
+cosine schedule to the new --steps, so the learning rate restarts from that longer curve's value at the
+resumed step (a warm restart). The result file adds the earlier runs' training seconds from their result files.
+
+Budgets (stated in every result file, steps and batch size). Batch sizes differ by what a sample is: a
+Chronos sample is one whole episode (200-400 supervised steps), so Chronos trains on 2 episodes per step; ACT and Diffusion train on 8 frames per step, LeRobot's default unit.
+Settings changed from LeRobot's defaults, and why:
+- every policy normalises observation.environment_state with MEAN_STD (ACT's default mapping has no ENV
+  entry and would feed raw poses);
+- ACT: lr 1e-4 instead of 1e-5 (1e-5 does not move in a CPU-sized number of steps);
+- Diffusion: DDIM with 10 inference steps and down_dims [128, 256, 512] instead of DDPM with 100 steps
+  and [512, 1024, 2048]: at the defaults one chunk takes over a minute on this CPU (benchmarks/README.md),
+  and 50 evaluation episodes would take days.
+"""
+
+import argparse
+import json
+import platform
+from pathlib import Path
+
+import torch
+
+from lerobot_chronos.pipeline import (
+    BIN,
+    CHRONOS_CPU_FLAGS,
+    episode_length,
+    eval_command,
+    record_command,
+    run_stage,
+    success_rate,
+    train_command,
+)
+from lerobot_chronos.sim.memory_envs import CHANCE_LEVELS
+
+RESULTS = Path(__file__).parent / "results"
+ENV_NORMALIZATION = '{"VISUAL": "MEAN_STD", "STATE": "MEAN_STD", "ENV": "MEAN_STD", "ACTION": "MEAN_STD"}'
+POLICIES = {
+    "chronos": ({**CHRONOS_CPU_FLAGS}, 2),
+    "act": ({"normalization_mapping": ENV_NORMALIZATION, "optimizer_lr": 1e-4}, 8),
+    "diffusion": (
+        {
+            "normalization_mapping": ENV_NORMALIZATION,
+            "noise_scheduler_type": "DDIM",
+            "num_inference_steps": 10,
+            "down_dims": "[128,256,512]",
+        },
+        8,
+    ),
+}
+
+
+def machine() -> str:
+    cpu = next((l.split(":", 1)[1].strip() for l in Path("/proc/cpuinfo").read_text().splitlines() if l.startswith("model name")), platform.processor())
+    return f"{cpu}, {torch.get_num_threads()} torch threads, {platform.system()}, torch {torch.__version__}"
+
+
+def resume_command(train_dir: Path, steps: int) -> list[str]:
+    config = train_dir / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
+    if not config.exists():
+        raise SystemExit(f"--resume needs a finished earlier run: {config} does not exist.")
+    return [str(BIN / "lerobot-train"), f"--config_path={config}", "--resume=true", f"--steps={steps}",
+            f"--save_freq={steps}"]
+
+
+def trained_steps(train_dir: Path) -> int:
+    state = train_dir / "checkpoints" / "last" / "training_state" / "training_step.json"
+    return json.loads(state.read_text())["step"]
+
+
+def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, eval_seed: int, work: Path,
+        resume: bool) -> dict:
+    data = work / f"data_{task}_{episodes}"
+    repo_id = f"local/{task}_scripted"
+    work.mkdir(parents=True, exist_ok=True)
+    record_seconds = None
+    if not (data / "meta" / "info.json").exists():
+        record_seconds = run_stage("record", record_command(task, data, repo_id, episodes, []), work / f"record_{task}.log")
+    flags, batch_size = POLICIES[policy]
+    if policy == "chronos":  # the episode window matches the task's episode length
+        flags = {**flags, "max_episode_length": episode_length(task)}
+    train_dir, eval_dir = work / f"train_{task}_{policy}", work / f"eval_{task}_{policy}_{steps}steps"
+    for d in [eval_dir] if resume else [train_dir, eval_dir]:
+        if d.exists():
+            raise SystemExit(f"{d} exists from an earlier run; remove it to run this pair again.")
+    earlier_seconds, resumed_from = 0, None
+    if resume:
+        resumed_from = trained_steps(train_dir)
+        if resumed_from >= steps:
+            raise SystemExit(f"{train_dir} already has {resumed_from} steps; --steps must be larger to resume.")
+        earlier = RESULTS / f"{task}_{policy}_{resumed_from}steps.json"
+        if not earlier.exists():
+            raise SystemExit(f"--resume adds the earlier training time from {earlier}, which does not exist.")
+        earlier_seconds = json.loads(earlier.read_text())["seconds"]["train"]
+        command = resume_command(train_dir, steps)
+    else:
+        command = train_command(policy, flags, repo_id, data, train_dir, steps, batch_size)
+    train_seconds = earlier_seconds + run_stage("train", command, work / f"train_{task}_{policy}_{steps}steps.log")
+    checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
+    eval_seconds = run_stage("eval", eval_command(checkpoint, task, [], eval_dir, eval_episodes, 10, eval_seed),
+                             work / f"eval_{task}_{policy}.log")
+    return {
+        "task": task,
+        "policy": policy,
+        "observations": "observation.state + observation.environment_state",
+        "demonstrations": episodes,
+        "demonstration_seeds": f"the first {episodes} successful seeds from 0",
+        "train_steps": steps,
+        "resumed_from_step": resumed_from,
+        "batch_size": f"{batch_size} {'episodes' if policy == 'chronos' else 'frames'}",
+        "policy_flags": flags,
+        "eval_episodes": eval_episodes,
+        "eval_seeds": [eval_seed, eval_seed + eval_episodes - 1],
+        "success_percent": success_rate(eval_dir),
+        "seconds": {"record": record_seconds, "train": round(train_seconds), "eval": round(eval_seconds)},
+        "machine": machine(),
+    }
+
+
+def table() -> str:
+    rows = [json.loads(p.read_text()) for p in sorted(RESULTS.glob("*steps.json"))]
+    lines = ["| task | chance | policy | success | demos | steps | batch | train s | eval episodes (seeds) |",
+             "|---|---:|---|---:|---:|---:|---|---:|---|"]
+    for r in rows:
+        chance = f"{100 * CHANCE_LEVELS[r['task']]:.0f}%" if r["task"] in CHANCE_LEVELS else "-"
+        lines.append(f"| {r['task']} | {chance} | {r['policy']} | {r['success_percent']:.0f}% | {r['demonstrations']} | {r['train_steps']} | "
+                     f"{r['batch_size']} | {r['seconds']['train']} | {r['eval_episodes']} ({r['eval_seeds'][0]}-{r['eval_seeds'][1]}) |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--task", choices=["transfer_cube", "insertion", "put_back", "swap", "hidden_goal_maze"])
+    parser.add_argument("--policy", choices=sorted(POLICIES))
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--eval-episodes", type=int, default=50)
+    parser.add_argument("--eval-seed", type=int, default=1000)
+    parser.add_argument("--work", type=Path, default=Path("outputs/bench_aloha"))
+    parser.add_argument("--resume", action="store_true", help="continue the pair's earlier run in --work to --steps")
+    parser.add_argument("--table", action="store_true", help="print the table of committed results and exit")
+    args = parser.parse_args()
+    if args.table:
+        print(table())
+        return
+    if not (args.task and args.policy):
+        parser.error("--task and --policy are required (or --table)")
+    result = run(args.task, args.policy, args.episodes, args.steps, args.eval_episodes, args.eval_seed, args.work,
+                 args.resume)
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / f"{args.task}_{args.policy}_{args.steps}steps.json").write_text(json.dumps(result, indent=2) + "\n")
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
