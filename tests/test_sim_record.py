@@ -9,7 +9,7 @@ from lerobot.datasets import LeRobotDataset
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 import pyarrow.parquet as pq
 
-from lerobot_chronos.sim import aloha_scripted, record
+from lerobot_chronos.sim import aloha_scripted, dataset_writer, record
 from lerobot_chronos.sim.aloha_tasks import MOTOR_NAMES, TRANSFER_CUBE, stateless
 from lerobot_chronos.sim.rendering import CameraRig
 
@@ -44,7 +44,7 @@ def test_dataset_round_trips_through_lerobot_dataset(state_dataset):
     np.testing.assert_allclose(np.stack(stored[OBS_STATE]), episode.replay.states, atol=1e-6)
     np.testing.assert_allclose(np.stack(stored[ACTION]), episode.replay.actions, atol=1e-6)
     np.testing.assert_allclose(np.stack(stored[OBS_ENV_STATE]), episode.replay.env_states, atol=1e-6)
-    sidecar = json.loads((root / record.SIDECAR).read_text())
+    sidecar = json.loads((root / dataset_writer.SIDECAR).read_text())
     assert sidecar["seeds"] == [3, 4] and sidecar["task"] == "transfer_cube" and sidecar["cameras"] == []
 
 
@@ -110,7 +110,7 @@ def test_images_are_pngs_matching_the_render(tmp_path):
         aloha_scripted.set_configuration(physics, episode.replay.qpos[t])
         stored = (ds[t][key].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
         np.testing.assert_array_equal(stored, rig.render()["top"])
-    sidecar = json.loads((tmp_path / "img" / record.SIDECAR).read_text())
+    sidecar = json.loads((tmp_path / "img" / dataset_writer.SIDECAR).read_text())
     assert sidecar["render_quality"] == "fast" and sidecar["cameras"] == ["top"]
     assert not (tmp_path / "img" / "images").exists()
 

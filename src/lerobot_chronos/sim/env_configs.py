@@ -38,6 +38,35 @@ if GYM_ID not in gym.registry:
     )
 
 
+def check_sizes(config: EnvConfig) -> None:
+    """Raise unless the config's observation and visualization sizes are positive."""
+    for size in ("observation_height", "observation_width", "visualization_height", "visualization_width"):
+        if getattr(config, size) < 1:
+            raise ValueError(f"{size} must be positive, got {getattr(config, size)}.")
+
+
+def observation_features(
+    config: EnvConfig, action_dim: int, state_dim: int, env_state_dim: int | None
+) -> tuple[dict[str, PolicyFeature], dict[str, str]]:
+    """LeRobot's ``features`` and ``features_map`` of this package's envs: ``agent_pos``, ``environment_state``
+    (when ``env_state_dim``) and ``pixels/<camera>`` for each of ``config.cameras``, at the observation size."""
+    features = {
+        ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(action_dim,)),
+        "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(state_dim,)),
+    }
+    features_map = {ACTION: ACTION, "agent_pos": OBS_STATE}
+    if env_state_dim is not None:
+        features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=(env_state_dim,))
+        features_map["environment_state"] = OBS_ENV_STATE
+    for camera in config.cameras:
+        key = f"pixels/{camera}"
+        features[key] = PolicyFeature(
+            type=FeatureType.VISUAL, shape=(config.observation_height, config.observation_width, 3)
+        )
+        features_map[key] = f"{OBS_IMAGES}.{camera}"
+    return features, features_map
+
+
 @EnvConfig.register_subclass("chronos_aloha")
 @dataclass
 class ChronosAlohaEnvConfig(EnvConfig):
@@ -78,28 +107,11 @@ class ChronosAlohaEnvConfig(EnvConfig):
             )
         if len(set(self.cameras)) != len(self.cameras) or not all(self.cameras):
             raise ValueError(f"cameras must be distinct, non-empty names, got {self.cameras}.")
-        sizes = ("observation_height", "observation_width", "visualization_height", "visualization_width")
-        for size in sizes:
-            if getattr(self, size) < 1:
-                raise ValueError(f"{size} must be positive, got {getattr(self, size)}.")
-
+        check_sizes(self)
         # Derived from the fields above, so a config loaded from a checkpoint cannot keep stale keys.
-        self.features = {
-            ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(14,)),
-            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(14,)),
-        }
-        self.features_map = {ACTION: ACTION, "agent_pos": OBS_STATE}
-        if self.environment_state:
-            self.features["environment_state"] = PolicyFeature(
-                type=FeatureType.ENV, shape=(task.env_state_dim,)
-            )
-            self.features_map["environment_state"] = OBS_ENV_STATE
-        for camera in self.cameras:
-            key = f"pixels/{camera}"
-            self.features[key] = PolicyFeature(
-                type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
-            )
-            self.features_map[key] = f"{OBS_IMAGES}.{camera}"
+        self.features, self.features_map = observation_features(
+            self, action_dim=14, state_dim=14, env_state_dim=task.env_state_dim if self.environment_state else None
+        )
 
     @property
     def max_episode_steps(self) -> int:

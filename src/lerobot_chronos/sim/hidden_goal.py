@@ -25,7 +25,7 @@ Actions: the force on the ball, (2,) in [-1, 1].
 Episodes are at most ``EPISODE_LENGTH`` steps; the expert reaches the goal in 125-140, and
 succeeded on 200/200 seeds (0-199, ``expert_episode(seed).success``).
 ``record_dataset`` (``lerobot-chronos-record-maze``) writes expert episodes as a LeRobotDataset,
-with the crash safety of ``record.py``; ``--env.type=chronos_maze`` evaluates a policy with
+with the crash safety of ``dataset_writer.py``; ``--env.type=chronos_maze`` evaluates a policy with
 ``lerobot-eval`` (``memory_envs.py``). Needs ``gymnasium-robotics``.
 """
 
@@ -34,13 +34,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
-import json
-import logging
-import shutil
 import sys
-import tempfile
-import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from importlib.metadata import version
 from pathlib import Path
 from typing import NamedTuple
@@ -48,8 +43,9 @@ from typing import NamedTuple
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
-logger = logging.getLogger(__name__)
+from lerobot_chronos.sim.dataset_writer import RecordSummary, record_episodes, run_recorder_cli
 
 # The maze: 1 wall, 0 free; rows from the top (+y), columns from the left (-x), 1 m cells.
 MAZE_MAP = [
@@ -289,12 +285,10 @@ def expert_episode(
 
 
 # ---------------------------------------------------------------------------------------------
-# Recording, as lerobot-chronos-record does for ALOHA (same crash safety and summary).
+# Recording, with the crash safety and summary of lerobot-chronos-record (dataset_writer.py).
 
 
 def dataset_features(cameras: Sequence[str] = (), image_height: int = 240, image_width: int = 240) -> dict[str, dict]:
-    from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
-
     features = {
         OBS_STATE: {"dtype": "float32", "shape": (4,), "names": list(STATE_NAMES)},
         OBS_ENV_STATE: {"dtype": "float32", "shape": (3,), "names": list(ENV_STATE_NAMES)},
@@ -320,70 +314,19 @@ def record_dataset(
     image_width: int = 240,
     overwrite: bool = False,
     progress: bool = True,
-):
+) -> RecordSummary:
     """Record ``num_episodes`` successful expert episodes (seeds from ``start_seed``) into a new dataset at ``root``.
 
-    Episodes end at success, so their lengths differ. Returns ``record.RecordSummary``.
+    Episodes end at success, so their lengths differ.
     """
-    from lerobot.datasets import LeRobotDataset
-    from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
-    from tqdm import tqdm
-
-    from lerobot_chronos.sim.record import SIDECAR, RecordSummary, _move_into_place, _remove_empty_dirs
-
-    root = Path(root).expanduser().resolve()
-    max_attempts = max_attempts if max_attempts is not None else 2 * num_episodes
-    if num_episodes < 1:
-        raise ValueError(f"num_episodes must be at least 1, got {num_episodes}.")
-    if max_attempts < num_episodes:
-        raise ValueError(f"max_attempts ({max_attempts}) must be at least num_episodes ({num_episodes}).")
-    if root.exists() and not overwrite:
-        raise FileExistsError(f"{root} already exists. Choose another --root, or pass --overwrite.")
     env = HiddenGoalMazeEnv(cameras=cameras, observation_height=image_height, observation_width=image_width)
-    root.parent.mkdir(parents=True, exist_ok=True)
-    holder = Path(tempfile.mkdtemp(prefix=f".{root.name}.partial-", dir=root.parent))
-    staging = holder / root.name
-    dataset, completed = None, False
-    kept, failed, frames = [], [], 0
-    start = time.perf_counter()
-    try:
-        dataset = LeRobotDataset.create(
-            repo_id=repo_id,
-            fps=FPS,
-            features=dataset_features(cameras, image_height, image_width),
-            root=staging,
-            robot_type="point_maze",
-            use_videos=False,
-            image_writer_threads=4 if cameras else 0,
-        )
-        seed = start_seed
-        with tqdm(total=num_episodes, desc="recording hidden_goal_maze", unit="episode", disable=not progress) as bar:
-            while len(kept) < num_episodes:
-                if len(kept) + len(failed) >= max_attempts:
-                    raise RuntimeError(
-                        f"Only {len(kept)} of {num_episodes} episodes succeeded in {max_attempts} seeds."
-                    )
-                episode = expert_episode(seed, env)
-                if episode.success:
-                    for t in range(len(episode.actions)):
-                        frame = {
-                            OBS_STATE: episode.states[t].astype(np.float32),
-                            OBS_ENV_STATE: episode.env_states[t].astype(np.float32),
-                            ACTION: episode.actions[t].astype(np.float32),
-                            "task": TASK_DESCRIPTION,
-                        }
-                        if episode.images is not None:
-                            frame[f"{OBS_IMAGES}.{CAMERA}"] = episode.images[t]
-                        dataset.add_frame(frame)
-                    dataset.save_episode()
-                    kept.append(seed)
-                    frames += len(episode.actions)
-                    bar.update(1)
-                else:
-                    failed.append(seed)
-                seed += 1
-        dataset.finalize()
-        sidecar = {
+
+    def episode_frames(seed: int) -> Iterator[dict] | None:
+        episode = expert_episode(seed, env)
+        return _frames(episode) if episode.success else None
+
+    def sidecar(kept: list[int], failed: list[int]) -> dict:
+        return {
             "task": "hidden_goal_maze",
             "description": TASK_DESCRIPTION,
             "seeds": kept,
@@ -396,29 +339,38 @@ def record_dataset(
             "image_width": image_width if cameras else None,
             "versions": {name: version(name) for name in ("lerobot", "gymnasium-robotics", "mujoco")},
         }
-        (staging / SIDECAR).write_text(json.dumps(sidecar, indent=2) + "\n")
-        _remove_empty_dirs(staging / "images")
-        _move_into_place(staging, root, overwrite)
-        completed = True
+
+    try:
+        return record_episodes(
+            "hidden_goal_maze",
+            root,
+            repo_id,
+            FPS,
+            dataset_features(cameras, image_height, image_width),
+            "point_maze",
+            episode_frames,
+            sidecar,
+            num_episodes=num_episodes,
+            start_seed=start_seed,
+            max_attempts=max_attempts,
+            overwrite=overwrite,
+            progress=progress,
+        )
     finally:
-        try:
-            if not completed:
-                logger.warning("Recording did not complete; %s was not written.", root)
-                if dataset is not None:
-                    dataset.finalize()
-        finally:
-            shutil.rmtree(holder, ignore_errors=True)
-            env.close()
-    return RecordSummary(
-        root=str(root),
-        repo_id=repo_id,
-        task="hidden_goal_maze",
-        num_episodes=len(kept),
-        num_frames=frames,
-        seeds=kept,
-        failed_seeds=failed,
-        seconds=time.perf_counter() - start,
-    )
+        env.close()
+
+
+def _frames(episode: MazeEpisode) -> Iterator[dict]:
+    for t in range(len(episode.actions)):
+        frame = {
+            OBS_STATE: episode.states[t].astype(np.float32),
+            OBS_ENV_STATE: episode.env_states[t].astype(np.float32),
+            ACTION: episode.actions[t].astype(np.float32),
+            "task": TASK_DESCRIPTION,
+        }
+        if episode.images is not None:
+            frame[f"{OBS_IMAGES}.{CAMERA}"] = episode.images[t]
+        yield frame
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -437,12 +389,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--overwrite", action="store_true")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stdout, force=True)
-    import datasets
-
-    datasets.disable_progress_bars()  # one bar per saved episode otherwise
-    from lerobot_chronos.sim.record import run_recorder_cli
-
     return run_recorder_cli(
         "lerobot-chronos-record-maze",
         args.root,

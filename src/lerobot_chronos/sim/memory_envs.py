@@ -19,11 +19,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import gymnasium as gym
-from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
-from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from lerobot_chronos.sim import hidden_goal
+from lerobot_chronos.sim.env_configs import check_sizes, observation_features
 from lerobot_chronos.sim.memory_tasks import PUT_BACK, SWAP
 
 # Success rate of the best policy that cannot remember the choice (origin pad / phase / goal arm):
@@ -87,22 +86,9 @@ class ChronosMazeEnvConfig(EnvConfig):
             )
         if any(camera != hidden_goal.CAMERA for camera in self.cameras) or len(self.cameras) > 1:
             raise ValueError(f"cameras must be [] or [{hidden_goal.CAMERA!r}], got {self.cameras}.")
-        for size in ("observation_height", "observation_width", "visualization_height", "visualization_width"):
-            if getattr(self, size) < 1:
-                raise ValueError(f"{size} must be positive, got {getattr(self, size)}.")
+        check_sizes(self)
         # Derived from the fields above, so a config loaded from a checkpoint cannot keep stale keys.
-        self.features = {
-            ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(2,)),
-            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(4,)),
-            "environment_state": PolicyFeature(type=FeatureType.ENV, shape=(3,)),
-        }
-        self.features_map = {ACTION: ACTION, "agent_pos": OBS_STATE, "environment_state": OBS_ENV_STATE}
-        for camera in self.cameras:
-            key = f"pixels/{camera}"
-            self.features[key] = PolicyFeature(
-                type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
-            )
-            self.features_map[key] = f"{OBS_IMAGES}.{camera}"
+        self.features, self.features_map = observation_features(self, action_dim=2, state_dim=4, env_state_dim=3)
 
     @property
     def package_name(self) -> str:

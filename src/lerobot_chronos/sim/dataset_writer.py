@@ -1,0 +1,224 @@
+"""What every recorder of this package shares: seeds tried in order, successful episodes written to a new
+LeRobotDataset v3 that appears at ``root`` only once complete, a summary, and the console-script wrapper.
+
+Crash safety: the dataset is written into a hidden temporary folder beside ``root`` and moved to ``root``
+only after ``finalize()``, so ``root`` either holds a complete dataset or does not exist. An existing
+``root`` is refused unless ``overwrite`` (it is then replaced only once the new dataset is complete). A run
+killed outright can leave a ``.<name>.partial-*`` folder beside ``root``; nothing reads it and it can be
+deleted. There is no resume: recording is cheap.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import datasets
+from lerobot.datasets import LeRobotDataset
+from tqdm import tqdm
+
+logger = logging.getLogger(__name__)
+
+SIDECAR = "meta/chronos_sim.json"  # how the dataset was made: task, seeds, cameras, versions
+
+
+@dataclass
+class RecordSummary:
+    root: str
+    repo_id: str
+    task: str
+    num_episodes: int
+    num_frames: int
+    seeds: list[int]  # seed of each kept episode, in episode order
+    failed_seeds: list[int]  # seeds whose episode did not succeed
+    seconds: float
+
+    @property
+    def success_rate(self) -> float:
+        return len(self.seeds) / (len(self.seeds) + len(self.failed_seeds))
+
+    def describe(self) -> str:
+        tried = len(self.seeds) + len(self.failed_seeds)
+        lines = [
+            f"Recorded {self.num_episodes} {self.task} episodes ({self.num_frames} frames) to {self.root}",
+            f"  scripted successes: {len(self.seeds)}/{tried} seeds tried ({100 * self.success_rate:.0f}%)",
+            f"  seeds kept: {_ranges(self.seeds)}",
+            f"  seeds skipped (failed): {_ranges(self.failed_seeds) or 'none'}",
+            f"  time: {self.seconds:.1f} s, {self.seconds / max(tried, 1):.2f} s per episode tried",
+            f"  load with: LeRobotDataset({self.repo_id!r}, root={self.root!r})",
+        ]
+        return "\n".join(lines)
+
+
+def _ranges(values: Sequence[int]) -> str:
+    """[0, 1, 2, 5] -> '0-2, 5'."""
+    parts, start = [], None
+    for i, v in enumerate(values):
+        if start is None:
+            start = v
+        if i + 1 == len(values) or values[i + 1] != v + 1:
+            parts.append(str(start) if start == v else f"{start}-{v}")
+            start = None
+    return ", ".join(parts)
+
+
+def record_episodes(
+    task: str,
+    root: str | Path,
+    repo_id: str,
+    fps: int,
+    features: dict[str, dict],
+    robot_type: str,
+    episode_frames: Callable[[int], Iterable[dict] | None],
+    sidecar: Callable[[list[int], list[int]], dict],
+    num_episodes: int = 50,
+    start_seed: int = 0,
+    max_attempts: int | None = None,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> RecordSummary:
+    """Try seeds ``start_seed, start_seed + 1, ...`` until ``num_episodes`` succeed; write them to ``root``.
+
+    Args:
+        task: task name, for the progress bar and the summary.
+        episode_frames: ``seed -> frames`` of the episode (dicts for ``LeRobotDataset.add_frame``, produced
+            lazily if images are rendered), or None when the seed's episode failed.
+        sidecar: ``(kept seeds, failed seeds) -> dict`` written to ``SIDECAR``.
+        max_attempts: seeds tried at most (default ``2 * num_episodes``); reaching it raises.
+        overwrite: replace an existing ``root`` once the new dataset is complete.
+    """
+    root = Path(root).expanduser().resolve()
+    max_attempts = max_attempts if max_attempts is not None else 2 * num_episodes
+    if num_episodes < 1:
+        raise ValueError(f"num_episodes must be at least 1, got {num_episodes}.")
+    if max_attempts < num_episodes:
+        raise ValueError(f"max_attempts ({max_attempts}) must be at least num_episodes ({num_episodes}).")
+    if start_seed < 0:
+        raise ValueError(f"start_seed must be non-negative, got {start_seed}.")
+    if root.exists() and not overwrite:
+        raise FileExistsError(
+            f"{root} already exists. Choose another --root, or pass --overwrite to replace it "
+            "once the new recording is complete."
+        )
+    has_images = any(f["dtype"] in ("image", "video") for f in features.values())
+    root.parent.mkdir(parents=True, exist_ok=True)
+    holder = Path(tempfile.mkdtemp(prefix=f".{root.name}.partial-", dir=root.parent))
+    staging = holder / root.name
+    dataset, completed = None, False
+    kept, failed, num_frames = [], [], 0
+    start = time.perf_counter()
+    try:
+        dataset = LeRobotDataset.create(
+            repo_id=repo_id,
+            fps=fps,
+            features=features,
+            root=staging,
+            robot_type=robot_type,
+            use_videos=False,
+            image_writer_threads=4 if has_images else 0,
+        )
+        seed = start_seed
+        with tqdm(total=num_episodes, desc=f"recording {task}", unit="episode", disable=not progress) as bar:
+            while len(kept) < num_episodes:
+                if len(kept) + len(failed) >= max_attempts:
+                    raise RuntimeError(
+                        f"Only {len(kept)} of {num_episodes} episodes succeeded in {max_attempts} seeds "
+                        f"({start_seed}-{seed - 1}); raise --max-attempts or check the task's script."
+                    )
+                frames = episode_frames(seed)
+                if frames is None:
+                    failed.append(seed)
+                else:
+                    for frame in frames:
+                        dataset.add_frame(frame)
+                        num_frames += 1
+                    dataset.save_episode()
+                    kept.append(seed)
+                    bar.update(1)
+                bar.set_postfix(seed=seed, failed=len(failed))
+                seed += 1
+        dataset.finalize()
+        (staging / SIDECAR).write_text(json.dumps(sidecar(kept, failed), indent=2) + "\n")
+        _remove_empty_dirs(staging / "images")  # PNGs are embedded into the parquet files by now
+        _move_into_place(staging, root, overwrite)
+        completed = True
+    finally:
+        try:
+            if not completed:
+                logger.warning("Recording did not complete; %s was not written.", root)
+                if dataset is not None:
+                    dataset.finalize()  # stops the image writer threads; their files are discarded below
+        finally:
+            shutil.rmtree(holder, ignore_errors=True)
+    return RecordSummary(
+        root=str(root),
+        repo_id=repo_id,
+        task=task,
+        num_episodes=len(kept),
+        num_frames=num_frames,
+        seeds=kept,
+        failed_seeds=failed,
+        seconds=time.perf_counter() - start,
+    )
+
+
+def _remove_empty_dirs(folder: Path) -> None:
+    if not folder.is_dir():
+        return
+    for sub in sorted(folder.rglob("*"), key=lambda p: len(p.parts), reverse=True):
+        if sub.is_dir() and not any(sub.iterdir()):
+            sub.rmdir()
+    if not any(folder.iterdir()):
+        folder.rmdir()
+
+
+def _move_into_place(staging: Path, root: Path, overwrite: bool) -> None:
+    if root.exists():
+        if not overwrite:  # appeared while recording
+            raise FileExistsError(f"{root} appeared while recording; the new dataset was discarded.")
+        old = staging.parent / f"{root.name}.replaced"
+        os.replace(root, old)
+    os.replace(staging, root)
+
+
+@contextlib.contextmanager
+def _cli_logging():
+    """Send this package's INFO messages to stdout while the CLI runs (the root logger shows WARNING+)."""
+    package = logging.getLogger("lerobot_chronos")
+    handler = logging.StreamHandler(sys.stdout)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    saved = package.level, package.propagate
+    package.addHandler(handler)
+    package.setLevel(logging.INFO)
+    package.propagate = False
+    try:
+        yield
+    finally:
+        package.removeHandler(handler)
+        package.setLevel(saved[0])
+        package.propagate = saved[1]
+
+
+def run_recorder_cli(prog: str, root: Path, record: Callable[[], RecordSummary]) -> int:
+    """A recorder console script's exit code: 0 with the summary logged, 1 with the error, 130 on Ctrl-C."""
+    datasets.disable_progress_bars()  # one bar per saved episode otherwise
+    with _cli_logging():
+        try:
+            summary = record()
+        except (FileExistsError, ValueError, RuntimeError) as err:
+            logger.error("%s: %s", prog, err)
+            return 1
+        except KeyboardInterrupt:
+            logger.error("%s: interrupted; nothing was written to %s.", prog, root)
+            return 130
+        logger.info(summary.describe())
+    return 0
