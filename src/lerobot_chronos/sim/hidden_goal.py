@@ -200,11 +200,15 @@ class HiddenGoalMazeEnv(gym.Env):
         observation, _, _, _, _ = self._maze_env.step(action)
         self._ball = observation["observation"].copy()
         self._t += 1
-        position = self._ball[:2]
-        success = bool(np.linalg.norm(position - self.goal) <= GOAL_RADIUS)
-        cell = tuple(self._maze_env.maze.cell_xy_to_rowcol(position))
-        wrong = any(cell in arm for i, arm in enumerate(ARM_CELLS) if i != self.goal_arm)
+        success = bool(np.linalg.norm(self._ball[:2] - self.goal) <= GOAL_RADIUS)
+        arm = self.current_arm()
+        wrong = arm is not None and arm != self.goal_arm
         return self._observation(), float(success), success or wrong, False, {"is_success": success}
+
+    def current_arm(self) -> int | None:
+        """The arm the ball is in (an index of ``GOAL_CELLS``), or None outside the arms."""
+        cell = tuple(self._maze_env.maze.cell_xy_to_rowcol(self._ball[:2]))
+        return next((i for i, arm in enumerate(ARM_CELLS) if cell in arm), None)
 
     def render(self) -> np.ndarray:
         return self._render_frame()

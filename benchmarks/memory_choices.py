@@ -1,0 +1,84 @@
+"""What a trained policy chose on a memory task, against what it had to remember: separates a memory
+failure (wrong choice) from an execution failure (right choice, task not completed) in the success rate.
+
+- put_back: the pad the block ends nearest, against the pad it came from;
+- hidden_goal_maze: the arm the ball ends in, against the goal arm shown at the start.
+
+    .venv/bin/python benchmarks/memory_choices.py --task put_back --policy PATH --seeds 1000 1019
+
+PATH is any LeRobot policy checkpoint (Chronos, ACT, Diffusion, ...) trained on the task's state observations.
+Episode ``seed`` uses the scene of ``reset(seed=seed)`` and ``torch.manual_seed(seed)``, so a run repeats exactly.
+"""
+
+import argparse
+from collections import Counter
+
+import gymnasium as gym
+import numpy as np
+import torch
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.envs.utils import preprocess_observation
+from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+from lerobot_chronos.sim.env_configs import GYM_ID
+from lerobot_chronos.sim.hidden_goal import GOAL_NAMES
+from lerobot_chronos.sim.memory_envs import MAZE_GYM_ID
+from lerobot_chronos.sim.memory_tasks import PUT_BACK_PADS, nearest_pad, put_back_origin, put_back_poses
+
+
+def put_back_choice(env: gym.Env, observation: dict, seed: int) -> tuple[str, str | None]:
+    """(pad of origin, pad of origin the block ends nearest; None if nearest the middle pad)."""
+    final = nearest_pad(np.asarray(observation["environment_state"][:2]), PUT_BACK_PADS)
+    return put_back_origin(put_back_poses(seed)), None if final == "middle" else final
+
+
+def maze_choice(env: gym.Env, observation: dict, seed: int) -> tuple[str, str | None]:
+    """(goal arm, arm the ball ends in; None outside the arms)."""
+    arm = env.unwrapped.current_arm()
+    return GOAL_NAMES[env.unwrapped.goal_arm], None if arm is None else GOAL_NAMES[arm]
+
+
+TASKS = {
+    "put_back": (lambda: gym.make(GYM_ID, task="put_back"), put_back_choice),
+    "hidden_goal_maze": (lambda: gym.make(MAZE_GYM_ID), maze_choice),
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--task", choices=sorted(TASKS), required=True)
+    parser.add_argument("--policy", required=True)
+    parser.add_argument("--seeds", type=int, nargs=2, default=[1000, 1019], help="first and last seed")
+    args = parser.parse_args()
+    policy = get_policy_class(PreTrainedConfig.from_pretrained(args.policy).type).from_pretrained(args.policy)
+    policy.eval()
+    pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
+    make_env, choice = TASKS[args.task]
+    env = make_env()
+    outcomes = Counter()
+    for seed in range(args.seeds[0], args.seeds[1] + 1):
+        observation, _ = env.reset(seed=seed)
+        policy.reset()
+        torch.manual_seed(seed)  # the policies' own sampling (diffusion noise, IMLE latents) is reproducible
+        success = False
+        for _ in range(env.spec.max_episode_steps):
+            batch = preprocess_observation({k: v[None] for k, v in observation.items()})
+            with torch.inference_mode():
+                action = post(policy.select_action(pre(batch)))
+            observation, _, terminated, truncated, info = env.step(action[0].numpy())
+            success = bool(info.get("is_success", False))
+            if terminated or truncated:
+                break
+        target, chosen = choice(env, observation, seed)
+        if success:
+            outcomes["success"] += 1
+        elif chosen is None:
+            outcomes["no choice made"] += 1
+        else:
+            outcomes["right choice, not completed" if chosen == target else "wrong choice"] += 1
+        print(f"seed {seed}: must choose {target}, chose {chosen or 'nothing'}, success {success}")
+    print(dict(outcomes))
+
+
+if __name__ == "__main__":
+    main()
