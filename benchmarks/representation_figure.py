@@ -6,7 +6,12 @@ them apart; if memory works, y_t still can.
     .venv/bin/python benchmarks/representation_figure.py --policy PATH --task put_back --seeds 0 2 \
         --out benchmarks/results/representation_put_back.png
 
-The PCA is fitted on the tokens of both episodes together (one basis per signal).
+The PCA is fitted on the tokens of both episodes together (one basis per signal). The first component
+mostly follows the task's phase, which both episodes share; so a third panel shows the distance between the
+two episodes at each step, ||a_t - b_t|| over the RMS norm of the centred signal, for x_t and for y_t, and
+shades the aliased steps: those where the raw observations (joint positions, object poses) of the two
+episodes differ by less than ALIASED (1 cm / 0.01 rad) in every coordinate. There the script prints both
+mean distances.
 """
 
 import argparse
@@ -22,13 +27,15 @@ from lerobot.policies.factory import make_pre_post_processors
 from lerobot_chronos.modeling_chronos import ChronosPolicy
 from lerobot_chronos.sim.env_configs import GYM_ID
 
+ALIASED = 0.01  # largest coordinate difference (m or rad) between two observations called aliased
+
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 
-def rollout(policy, pre, post, env, seed: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """(x_t, y_t) for t = 1..steps of one closed-loop episode, each (steps, d)."""
-    tokens, contexts = [], []
+def rollout(policy, pre, post, env, seed: int, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x_t, y_t, raw observation o_t) for t = 1..steps of one closed-loop episode, each (steps, d)."""
+    tokens, contexts, observations = [], [], []
     observe = policy._observe
 
     def recording_observe(batch):
@@ -41,7 +48,9 @@ def rollout(policy, pre, post, env, seed: int, steps: int) -> tuple[np.ndarray, 
     try:
         observation, _ = env.reset(seed=seed)
         policy.reset()
+        torch.manual_seed(seed)  # IMLE latents: the figure repeats exactly
         for _ in range(steps):
+            observations.append(np.concatenate([observation["agent_pos"], observation["environment_state"]]))
             batch = preprocess_observation({k: v[None] for k, v in observation.items() if not isinstance(v, dict)})
             with torch.inference_mode():
                 action = post(policy.select_action(pre(batch)))
@@ -50,7 +59,7 @@ def rollout(policy, pre, post, env, seed: int, steps: int) -> tuple[np.ndarray, 
                 break
     finally:
         policy._observe = observe
-    return torch.stack(tokens).numpy(), torch.stack(contexts).numpy()
+    return torch.stack(tokens).numpy(), torch.stack(contexts).numpy(), np.stack(observations)
 
 
 def first_component(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -58,6 +67,14 @@ def first_component(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarra
     mean = both.mean(0)
     _, _, vt = np.linalg.svd(both - mean, full_matrices=False)
     return (a - mean) @ vt[0], (b - mean) @ vt[0]
+
+
+def episode_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """||a_t - b_t|| / RMS norm of the centred signal of both episodes, over the common steps."""
+    n = min(len(a), len(b))
+    both = np.concatenate([a, b])
+    scale = np.sqrt(((both - both.mean(0)) ** 2).sum(1).mean())
+    return np.linalg.norm(a[:n] - b[:n], axis=1) / scale
 
 
 def main() -> None:
@@ -74,16 +91,27 @@ def main() -> None:
         raise SystemExit("This figure script rolls out state-only policies.")
     pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
     env = gym.make(GYM_ID, task=args.task, max_episode_steps=args.steps)
-    (xa, ya), (xb, yb) = (rollout(policy, pre, post, env, s, args.steps) for s in args.seeds)
+    (xa, ya, oa), (xb, yb, ob) = (rollout(policy, pre, post, env, s, args.steps) for s in args.seeds)
     env.close()
 
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    for ax, (name, a, b) in zip(axes, [("state token $x_t$", xa, xb), ("history context $y_t$", ya, yb)], strict=True):
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for ax, (name, a, b) in zip(axes[:2], [("state token $x_t$", xa, xb), ("history context $y_t$", ya, yb)], strict=True):
         pa, pb = first_component(a, b)
         ax.plot(pa, label=f"seed {args.seeds[0]}")
         ax.plot(pb, label=f"seed {args.seeds[1]}", linestyle="--")
         ax.set_ylabel(f"PC1 of {name}")
         ax.legend(loc="upper right")
+    dx, dy = episode_distance(xa, xb), episode_distance(ya, yb)
+    n = len(dx)
+    aliased = np.abs(oa[:n] - ob[:n]).max(1) < ALIASED
+    axes[2].plot(dx, label="$x_t$")
+    axes[2].plot(dy, label="$y_t$")
+    axes[2].fill_between(np.arange(len(dx)), 0, 1, where=aliased, transform=axes[2].get_xaxis_transform(),
+                         color="grey", alpha=0.2, label="aliased observations")
+    axes[2].set_ylabel("distance between\nthe two episodes")
+    axes[2].legend(loc="upper right")
+    print(f"aliased steps (observations within {ALIASED}): {aliased.sum()} of {n}; there, mean distance "
+          f"x_t {dx[aliased].mean():.3f}, y_t {dy[aliased].mean():.3f}")
     axes[-1].set_xlabel("control step t")
     fig.suptitle(f"Chronos on {args.task}: first principal component over time")
     fig.tight_layout()
