@@ -5,8 +5,8 @@ Rolls out a trained state-only Chronos policy on many seeds, records x_t, y_t an
 at every step, and labels each step with what the episode must remember (put_back: the pad of origin;
 hidden_goal_maze: the goal arm). A step is aliased when some step of an episode with another label has an
 observation within ALIASED (1 cm / 0.01 rad) in every coordinate. On the aliased steps, a linear probe
-(ridge regression, leave-one-episode-out) predicts the label from x_t and from y_t; the script prints both
-accuracies beside the majority class. x_t near chance and y_t well above it is the paper's claim.
+(ridge regression, fitted on even seeds and scored on odd seeds and vice versa, classes weighted equally)
+predicts the label from x_t and from y_t; the script prints both balanced accuracies beside chance (1 / number of labels). x_t near chance and y_t well above it is the paper's claim.
 
     .venv/bin/python benchmarks/memory_probe.py --policy PATH --task put_back --seeds 1000 1029
 """
@@ -43,20 +43,25 @@ def aliased_steps(observations: np.ndarray, labels: np.ndarray, chunk: int = 512
     return mask
 
 
-def leave_one_episode_out_accuracy(features: np.ndarray, labels: np.ndarray, episodes: np.ndarray) -> float:
-    """Accuracy of a linear probe (ridge regression on one-hot labels, standardised features, RIDGE), each
-    episode's steps classified by a probe fitted on the other episodes."""
+def two_fold_accuracy(features: np.ndarray, labels: np.ndarray, episodes: np.ndarray) -> float:
+    """Balanced accuracy of a linear probe (ridge regression on one-hot labels, standardised features,
+    RIDGE) fitted on the even-seed episodes and scored on the odd ones, and the other way round. Classes
+    weigh equally in the fit and in the score, so a feature without information scores about 1 / number of
+    classes. (Leave-one-episode-out would score such a feature below chance: removing an episode moves its
+    own class away from it.)"""
     classes = np.unique(labels)
     one_hot = (labels[:, None] == classes[None]).astype(float)
-    correct = 0
-    for episode in np.unique(episodes):
-        train, test = episodes != episode, episodes == episode
+    predicted = np.empty_like(labels)
+    for fold in (0, 1):
+        train, test = episodes % 2 != fold, episodes % 2 == fold
         mean, std = features[train].mean(0), features[train].std(0) + 1e-6
         z_train = np.c_[(features[train] - mean) / std, np.ones(train.sum())]
         z_test = np.c_[(features[test] - mean) / std, np.ones(test.sum())]
-        weights = np.linalg.solve(z_train.T @ z_train + RIDGE * np.eye(z_train.shape[1]), z_train.T @ one_hot[train])
-        correct += (classes[(z_test @ weights).argmax(1)] == labels[test]).sum()
-    return correct / len(labels)
+        weight = 1.0 / (one_hot[train] @ one_hot[train].sum(0))  # 1 / size of the step's class
+        gram = z_train.T @ (weight[:, None] * z_train) + RIDGE * np.eye(z_train.shape[1])
+        coefficients = np.linalg.solve(gram, z_train.T @ (weight[:, None] * one_hot[train]))
+        predicted[test] = classes[(z_test @ coefficients).argmax(1)]
+    return float(np.mean([np.mean(predicted[labels == c] == c) for c in classes]))
 
 
 def main() -> None:
@@ -82,13 +87,13 @@ def main() -> None:
     x, y, o = np.concatenate(xs), np.concatenate(ys), np.concatenate(observations)
     labels, episodes = np.array(labels), np.array(episodes)
     mask = aliased_steps(o, labels)
-    chance = max(np.mean(labels[mask] == c) for c in np.unique(labels)) if mask.any() else float("nan")
+    chance = 1 / len(np.unique(labels[mask])) if mask.any() else float("nan")
     print(f"{args.task}: {len(np.unique(episodes))} episodes, {len(labels)} steps, {mask.sum()} aliased "
           f"(observation within {ALIASED} of a step with another label)")
     if mask.any():
         for name, features in (("x_t", x), ("y_t", y)):
-            accuracy = leave_one_episode_out_accuracy(features[mask], labels[mask], episodes[mask])
-            print(f"  label from {name} at aliased steps: {100 * accuracy:.0f}% (majority class {100 * chance:.0f}%)")
+            accuracy = two_fold_accuracy(features[mask], labels[mask], episodes[mask])
+            print(f"  label from {name} at aliased steps: {100 * accuracy:.0f}% balanced accuracy (chance {100 * chance:.0f}%)")
 
 
 if __name__ == "__main__":
