@@ -134,7 +134,9 @@ def table() -> str:
              "|---|---:|---|---:|---:|---:|---|---:|---|"]
     for r in rows:
         chance = f"{100 * CHANCE_LEVELS[r['task']]:.0f}%" if r["task"] in CHANCE_LEVELS else "-"
-        lines.append(f"| {r['task']} | {chance} | {r['policy']} | {r['success_percent']:.0f}% | {r['demonstrations']} | {r['train_steps']} | "
+        resumed = r.get("resumed_from_step")
+        steps = f"{r['train_steps']} (resumed at {resumed})" if resumed else r["train_steps"]
+        lines.append(f"| {r['task']} | {chance} | {r['policy']} | {r['success_percent']:.0f}% | {r['demonstrations']} | {steps} | "
                      f"{r['batch_size']} | {r['seconds']['train']} | {r['eval_episodes']} ({r['eval_seeds'][0]}-{r['eval_seeds'][1]}) |")
     return "\n".join(lines)
 
