@@ -23,7 +23,7 @@ from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 from lerobot_chronos.sim.env_configs import GYM_ID
 from lerobot_chronos.sim.hidden_goal import GOAL_NAMES
 from lerobot_chronos.sim.memory_envs import MAZE_GYM_ID
-from lerobot_chronos.sim.memory_tasks import PUT_BACK_PADS, nearest_pad, put_back_origin, put_back_poses
+from lerobot_chronos.sim.memory_tasks import PUT_BACK, PUT_BACK_PADS, nearest_pad, put_back_origin, put_back_poses
 
 
 def put_back_choice(env: gym.Env, observation: dict, seed: int) -> tuple[str, str | None]:
@@ -38,8 +38,13 @@ def maze_choice(env: gym.Env, observation: dict, seed: int) -> tuple[str, str | 
     return GOAL_NAMES[env.unwrapped.goal_arm], None if arm is None else GOAL_NAMES[arm]
 
 
+def put_back_env() -> gym.Env:
+    """Put-back capped at its episode length, as ``lerobot-eval --env.task=put_back`` runs it."""
+    return gym.make(GYM_ID, task="put_back", max_episode_steps=PUT_BACK.episode_length)
+
+
 TASKS = {
-    "put_back": (lambda: gym.make(GYM_ID, task="put_back"), put_back_choice),
+    "put_back": (put_back_env, put_back_choice),
     "hidden_goal_maze": (lambda: gym.make(MAZE_GYM_ID), maze_choice),
 }
 
@@ -66,7 +71,7 @@ def main() -> None:
             with torch.inference_mode():
                 action = post(policy.select_action(pre(batch)))
             observation, _, terminated, truncated, info = env.step(action[0].numpy())
-            success = bool(info.get("is_success", False))
+            success = success or bool(info.get("is_success", False))  # as lerobot-eval counts it
             if terminated or truncated:
                 break
         target, chosen = choice(env, observation, seed)

@@ -17,17 +17,17 @@ import gymnasium as gym
 import numpy as np
 import torch
 from lerobot.policies.factory import make_pre_post_processors
+from memory_choices import put_back_env
 from representation_figure import ALIASED, rollout
 
 from lerobot_chronos.modeling_chronos import ChronosPolicy
-from lerobot_chronos.sim.env_configs import GYM_ID
 from lerobot_chronos.sim.memory_envs import MAZE_GYM_ID
 from lerobot_chronos.sim.memory_tasks import put_back_origin, put_back_poses
 
 RIDGE = 1.0  # ridge penalty of the probe, on standardised features
 
 TASKS = {  # env factory, label of an episode after reset(seed)
-    "put_back": (lambda: gym.make(GYM_ID, task="put_back"), lambda env, seed: put_back_origin(put_back_poses(seed))),
+    "put_back": (put_back_env, lambda env, seed: put_back_origin(put_back_poses(seed))),
     "hidden_goal_maze": (lambda: gym.make(MAZE_GYM_ID), lambda env, seed: env.unwrapped.goal_arm),
 }
 
