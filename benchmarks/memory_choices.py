@@ -1,7 +1,8 @@
 """What a trained policy chose on a memory task, against what it had to remember: separates a memory
 failure (wrong choice) from an execution failure (right choice, task not completed) in the success rate.
 
-- put_back: the pad the block ends nearest, against the pad it came from;
+- put_back: the pad the block ends nearest, against the pad it came from (no choice if the block never
+  reached the middle pad, or ends there);
 - hidden_goal_maze: the arm the ball ends in, against the goal arm shown at the start.
 
     .venv/bin/python benchmarks/memory_choices.py --task put_back --policy PATH --seeds 1000 1019
@@ -26,13 +27,15 @@ from lerobot_chronos.sim.memory_envs import MAZE_GYM_ID
 from lerobot_chronos.sim.memory_tasks import PUT_BACK, PUT_BACK_PADS, nearest_pad, put_back_origin, put_back_poses
 
 
-def put_back_choice(env: gym.Env, observation: dict, seed: int) -> tuple[str, str | None]:
-    """(pad of origin, pad of origin the block ends nearest; None if nearest the middle pad)."""
-    final = nearest_pad(np.asarray(observation["environment_state"][:2]), PUT_BACK_PADS)
-    return put_back_origin(put_back_poses(seed)), None if final == "middle" else final
+def put_back_choice(env: gym.Env, observations: list[dict], seed: int) -> tuple[str, str | None]:
+    """(pad of origin, pad of origin the block ends nearest). None if the block never reached the middle pad
+    (nothing to remember yet) or ends nearest it."""
+    pads = [nearest_pad(np.asarray(o["environment_state"][:2]), PUT_BACK_PADS) for o in observations]
+    chosen = pads[-1] if "middle" in pads and pads[-1] != "middle" else None
+    return put_back_origin(put_back_poses(seed)), chosen
 
 
-def maze_choice(env: gym.Env, observation: dict, seed: int) -> tuple[str, str | None]:
+def maze_choice(env: gym.Env, observations: list[dict], seed: int) -> tuple[str, str | None]:
     """(goal arm, arm the ball ends in; None outside the arms)."""
     arm = env.unwrapped.current_arm()
     return GOAL_NAMES[env.unwrapped.goal_arm], None if arm is None else GOAL_NAMES[arm]
@@ -65,16 +68,17 @@ def main() -> None:
         observation, _ = env.reset(seed=seed)
         policy.reset()
         torch.manual_seed(seed)  # the policies' own sampling (diffusion noise, IMLE latents) is reproducible
-        success = False
+        success, observations = False, [observation]
         for _ in range(env.spec.max_episode_steps):
             batch = preprocess_observation({k: v[None] for k, v in observation.items()})
             with torch.inference_mode():
                 action = post(policy.select_action(pre(batch)))
             observation, _, terminated, truncated, info = env.step(action[0].numpy())
+            observations.append(observation)
             success = success or bool(info.get("is_success", False))  # as lerobot-eval counts it
             if terminated or truncated:
                 break
-        target, chosen = choice(env, observation, seed)
+        target, chosen = choice(env, observations, seed)
         if success:
             outcomes["success"] += 1
         elif chosen is None:
