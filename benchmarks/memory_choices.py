@@ -27,28 +27,31 @@ from lerobot_chronos.sim.memory_envs import MAZE_GYM_ID
 from lerobot_chronos.sim.memory_tasks import PUT_BACK, PUT_BACK_PADS, nearest_pad, put_back_origin, put_back_poses
 
 
-def put_back_choice(env: gym.Env, observations: list[dict], seed: int) -> tuple[str, str | None]:
-    """(pad of origin, pad of origin the block ends nearest). None if the block never reached the middle pad
-    (nothing to remember yet) or ends nearest it."""
-    pads = [nearest_pad(np.asarray(o["environment_state"][:2]), PUT_BACK_PADS) for o in observations]
-    chosen = pads[-1] if "middle" in pads and pads[-1] != "middle" else None
-    return put_back_origin(put_back_poses(seed)), chosen
-
-
-def maze_choice(env: gym.Env, observations: list[dict], seed: int) -> tuple[str, str | None]:
-    """(goal arm, arm the ball ends in; None outside the arms)."""
-    arm = env.unwrapped.current_arm()
-    return GOAL_NAMES[env.unwrapped.goal_arm], None if arm is None else GOAL_NAMES[arm]
-
-
 def put_back_env() -> gym.Env:
     """Put-back capped at its episode length, as ``lerobot-eval --env.task=put_back`` runs it."""
     return gym.make(GYM_ID, task="put_back", max_episode_steps=PUT_BACK.episode_length)
 
 
-TASKS = {
-    "put_back": (put_back_env, put_back_choice),
-    "hidden_goal_maze": (lambda: gym.make(MAZE_GYM_ID), maze_choice),
+def put_back_chosen(env: gym.Env, observations: list[dict]) -> str | None:
+    """The pad of origin the block ends nearest; None if it never reached the middle pad (nothing to
+    remember yet) or ends nearest it."""
+    pads = [nearest_pad(np.asarray(o["environment_state"][:2]), PUT_BACK_PADS) for o in observations]
+    return pads[-1] if "middle" in pads and pads[-1] != "middle" else None
+
+
+def maze_chosen(env: gym.Env, observations: list[dict]) -> str | None:
+    """The arm the ball ends in; None outside the arms."""
+    arm = env.unwrapped.current_arm()
+    return None if arm is None else GOAL_NAMES[arm]
+
+
+TASKS = {  # env factory; what episode `seed` must remember, after reset(seed); what the policy chose
+    "put_back": (put_back_env, lambda env, seed: put_back_origin(put_back_poses(seed)), put_back_chosen),
+    "hidden_goal_maze": (
+        lambda: gym.make(MAZE_GYM_ID),
+        lambda env, seed: GOAL_NAMES[env.unwrapped.goal_arm],
+        maze_chosen,
+    ),
 }
 
 
@@ -61,7 +64,7 @@ def main() -> None:
     policy = get_policy_class(PreTrainedConfig.from_pretrained(args.policy).type).from_pretrained(args.policy)
     policy.eval()
     pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
-    make_env, choice = TASKS[args.task]
+    make_env, remembered, chosen_by = TASKS[args.task]
     env = make_env()
     outcomes = Counter()
     for seed in range(args.seeds[0], args.seeds[1] + 1):
@@ -78,7 +81,7 @@ def main() -> None:
             success = success or bool(info.get("is_success", False))  # as lerobot-eval counts it
             if terminated or truncated:
                 break
-        target, chosen = choice(env, observations, seed)
+        target, chosen = remembered(env, seed), chosen_by(env, observations)
         if success:
             outcomes["success"] += 1
         elif chosen is None:

@@ -13,24 +13,15 @@ predicts the label from x_t and from y_t; the script prints both balanced accura
 
 import argparse
 
-import gymnasium as gym
 import numpy as np
 import torch
 from lerobot.policies.factory import make_pre_post_processors
-from memory_choices import put_back_env
+from memory_choices import TASKS
 from representation_figure import ALIASED, rollout
 
 from lerobot_chronos.modeling_chronos import ChronosPolicy
-from lerobot_chronos.sim.memory_envs import MAZE_GYM_ID
-from lerobot_chronos.sim.memory_tasks import put_back_origin, put_back_poses
 
 RIDGE = 1.0  # ridge penalty of the probe, on standardised features
-
-TASKS = {  # env factory, label of an episode after reset(seed)
-    "put_back": (put_back_env, lambda env, seed: put_back_origin(put_back_poses(seed))),
-    "hidden_goal_maze": (lambda: gym.make(MAZE_GYM_ID), lambda env, seed: env.unwrapped.goal_arm),
-}
-
 
 def aliased_steps(observations: np.ndarray, labels: np.ndarray, chunk: int = 512) -> np.ndarray:
     """Mask of the steps with an observation within ALIASED of a step carrying another label."""
@@ -74,14 +65,14 @@ def main() -> None:
     if policy.config.image_features:
         raise SystemExit("This probe rolls out state-only policies.")
     pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
-    make_env, label_of = TASKS[args.task]
+    make_env, label_of, _ = TASKS[args.task]
     env = make_env()
     xs, ys, observations, labels, episodes = [], [], [], [], []
     for seed in range(args.seeds[0], args.seeds[1] + 1):
         x, y, o = rollout(policy, pre, post, env, seed, env.spec.max_episode_steps)
         n = len(x)
         xs.append(x), ys.append(y), observations.append(o[:n])
-        labels += [str(label_of(env, seed))] * n
+        labels += [label_of(env, seed)] * n
         episodes += [seed] * n
     env.close()
     x, y, o = np.concatenate(xs), np.concatenate(ys), np.concatenate(observations)

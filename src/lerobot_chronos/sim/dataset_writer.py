@@ -10,6 +10,7 @@ deleted. There is no resume: recording is cheap.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import json
 import logging
@@ -169,6 +170,39 @@ def record_episodes(
         failed_seeds=failed,
         seconds=time.perf_counter() - start,
     )
+
+
+def add_recorder_arguments(parser: argparse.ArgumentParser, repo_id_help: str, image_size: tuple[int, int]) -> None:
+    """The arguments every recorder CLI takes; ``recorder_kwargs`` turns them into keyword arguments.
+    --repo-id defaults to None: each recorder's ``record_dataset`` derives its default (``repo_id_help`` says it).
+    """
+    add = parser.add_argument
+    add("--root", type=Path, required=True, help="dataset folder to create (must not exist)")
+    add("--repo-id", help=repo_id_help)
+    add("--num-episodes", type=int, default=50, help="successful episodes to keep (default: 50)")
+    add("--start-seed", type=int, default=0, help="first seed; the next ones follow (default: 0)")
+    add("--max-attempts", type=int, help="seeds to try at most (default: 2 x --num-episodes)")
+    add("--cameras", nargs="*", default=[], metavar="CAMERA", help="e.g. top (default: none, no rendering)")
+    add("--image-size", type=int, nargs=2, default=image_size, metavar=("H", "W"),
+        help=f"default: {image_size[0]} {image_size[1]}")
+    add("--overwrite", action="store_true", help="replace an existing --root once done")
+    add("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def recorder_kwargs(args: argparse.Namespace) -> dict:
+    """The ``add_recorder_arguments`` arguments as keyword arguments of a recorder's ``record_dataset``."""
+    return {
+        "root": args.root,
+        "repo_id": args.repo_id,
+        "num_episodes": args.num_episodes,
+        "start_seed": args.start_seed,
+        "max_attempts": args.max_attempts,
+        "cameras": args.cameras,
+        "image_height": args.image_size[0],
+        "image_width": args.image_size[1],
+        "overwrite": args.overwrite,
+        "progress": not args.no_progress,
+    }
 
 
 def _remove_empty_dirs(folder: Path) -> None:

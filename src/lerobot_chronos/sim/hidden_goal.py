@@ -45,7 +45,13 @@ import numpy as np
 from gymnasium import spaces
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
-from lerobot_chronos.sim.dataset_writer import RecordSummary, record_episodes, run_recorder_cli
+from lerobot_chronos.sim.dataset_writer import (
+    RecordSummary,
+    add_recorder_arguments,
+    record_episodes,
+    recorder_kwargs,
+    run_recorder_cli,
+)
 
 # The maze: 1 wall, 0 free; rows from the top (+y), columns from the left (-x), 1 m cells.
 MAZE_MAP = [
@@ -72,6 +78,7 @@ ENV_STATE_NAMES = ["goal_x", "goal_y", "goal_visible"]
 ACTION_NAMES = ["force_x", "force_y"]
 TASK_DESCRIPTION = "Go to the end of the maze arm that was shown as the goal at the start."
 CAMERA = "top"
+DEFAULT_REPO_ID = "local/point_maze_hidden_goal_scripted"
 
 
 def _point_maze_env_class():
@@ -309,7 +316,7 @@ def dataset_features(cameras: Sequence[str] = (), image_height: int = 240, image
 
 def record_dataset(
     root: str | Path,
-    repo_id: str = "local/point_maze_hidden_goal_scripted",
+    repo_id: str | None = None,
     num_episodes: int = 50,
     start_seed: int = 0,
     max_attempts: int | None = None,
@@ -321,7 +328,7 @@ def record_dataset(
 ) -> RecordSummary:
     """Record ``num_episodes`` successful expert episodes (seeds from ``start_seed``) into a new dataset at ``root``.
 
-    Episodes end at success, so their lengths differ.
+    Episodes end at success, so their lengths differ. ``repo_id`` defaults to ``DEFAULT_REPO_ID``.
     """
     env = HiddenGoalMazeEnv(cameras=cameras, observation_height=image_height, observation_width=image_width)
 
@@ -348,7 +355,7 @@ def record_dataset(
         return record_episodes(
             "hidden_goal_maze",
             root,
-            repo_id,
+            repo_id or DEFAULT_REPO_ID,
             FPS,
             dataset_features(cameras, image_height, image_width),
             "point_maze",
@@ -381,34 +388,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="lerobot-chronos-record-maze",
         description="Record scripted hidden-goal PointMaze episodes as a LeRobotDataset v3.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    parser.add_argument("--root", type=Path, required=True, help="dataset folder to create")
-    parser.add_argument("--repo-id", default="local/point_maze_hidden_goal_scripted")
-    parser.add_argument("--num-episodes", type=int, default=50)
-    parser.add_argument("--start-seed", type=int, default=0)
-    parser.add_argument("--max-attempts", type=int, default=None, help="seeds to try at most (2 x episodes)")
-    parser.add_argument("--cameras", nargs="*", default=[], metavar="CAMERA", help="top, or none: state only")
-    parser.add_argument("--image-size", type=int, nargs=2, default=(240, 240), metavar=("HEIGHT", "WIDTH"))
-    parser.add_argument("--overwrite", action="store_true")
-    parser.add_argument("--no-progress", action="store_true")
+    add_recorder_arguments(parser, f"repo id in the metadata (default: {DEFAULT_REPO_ID})", (240, 240))
     args = parser.parse_args(argv)
-    return run_recorder_cli(
-        "lerobot-chronos-record-maze",
-        args.root,
-        lambda: record_dataset(
-            root=args.root,
-            repo_id=args.repo_id,
-            num_episodes=args.num_episodes,
-            start_seed=args.start_seed,
-            max_attempts=args.max_attempts,
-            cameras=args.cameras,
-            image_height=args.image_size[0],
-            image_width=args.image_size[1],
-            overwrite=args.overwrite,
-            progress=not args.no_progress,
-        ),
-    )
+    return run_recorder_cli("lerobot-chronos-record-maze", args.root, lambda: record_dataset(**recorder_kwargs(args)))
 
 
 if __name__ == "__main__":

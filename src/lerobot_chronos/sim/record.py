@@ -47,7 +47,13 @@ from lerobot_chronos.sim.aloha_scripted import (
     set_configuration,
 )
 from lerobot_chronos.sim.aloha_tasks import FPS, MOTOR_NAMES, TASKS, AlohaTask, get_task
-from lerobot_chronos.sim.dataset_writer import RecordSummary, record_episodes, run_recorder_cli
+from lerobot_chronos.sim.dataset_writer import (
+    RecordSummary,
+    add_recorder_arguments,
+    record_episodes,
+    recorder_kwargs,
+    run_recorder_cli,
+)
 from lerobot_chronos.sim.rendering import RENDER_QUALITIES, CameraRig, RenderQuality
 
 ROBOT_TYPE = "aloha"
@@ -200,24 +206,15 @@ def build_parser() -> argparse.ArgumentParser:
             "unless MUJOCO_GL is set."
         ),
     )
-    add = parser.add_argument
-    add("--task", choices=sorted(TASKS), default="transfer_cube", help="default: transfer_cube")
-    add("--root", type=Path, required=True, help="dataset folder to create (must not exist)")
-    add("--repo-id", help="repo id in the metadata (default: local/aloha_sim_<task>_scripted)")
-    add("--num-episodes", type=int, default=50, help="successful episodes to keep (default: 50)")
-    add("--start-seed", type=int, default=0, help="first seed; the next ones follow (default: 0)")
-    add("--max-attempts", type=int, help="seeds to try at most (default: 2 x --num-episodes)")
-    add("--cameras", nargs="*", default=[], metavar="CAMERA", help="e.g. top (default: none, no rendering)")
-    add("--image-size", type=int, nargs=2, default=(480, 640), metavar=("H", "W"), help="default: 480 640")
-    add("--render-quality", choices=RENDER_QUALITIES, default="fast", help="default: fast")
-    add(
+    parser.add_argument("--task", choices=sorted(TASKS), default="transfer_cube", help="default: transfer_cube")
+    add_recorder_arguments(parser, "repo id in the metadata (default: local/aloha_sim_<task>_scripted)", (480, 640))
+    parser.add_argument("--render-quality", choices=RENDER_QUALITIES, default="fast", help="default: fast")
+    parser.add_argument(
         "--environment-state",
         action=argparse.BooleanOptionalAction,
         default=True,
         help="record observation.environment_state, the object poses (default: on)",
     )
-    add("--overwrite", action="store_true", help="replace an existing --root once done")
-    add("--no-progress", action="store_true", help="hide the progress bar")
     return parser
 
 
@@ -228,18 +225,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.root,
         lambda: record_dataset(
             task=args.task,
-            root=args.root,
-            repo_id=args.repo_id,
-            num_episodes=args.num_episodes,
-            start_seed=args.start_seed,
-            max_attempts=args.max_attempts,
-            cameras=args.cameras,
-            image_height=args.image_size[0],
-            image_width=args.image_size[1],
             render_quality=args.render_quality,
             environment_state=args.environment_state,
-            overwrite=args.overwrite,
-            progress=not args.no_progress,
+            **recorder_kwargs(args),
         ),
     )
 
