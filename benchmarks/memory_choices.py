@@ -55,6 +55,25 @@ TASKS = {  # env factory; what episode `seed` must remember, after reset(seed); 
 }
 
 
+def run_episode(policy, pre, post, env: gym.Env, seed: int) -> tuple[list[dict], bool]:
+    """One closed-loop episode from ``reset(seed)`` until the env ends it, with ``torch.manual_seed(seed)`` so the
+    policy's own sampling (diffusion noise, IMLE latents) repeats. Returns the observations (the first and one
+    after every step) and whether the episode succeeded at any step, as lerobot-eval counts it."""
+    observation, _ = env.reset(seed=seed)
+    policy.reset()
+    torch.manual_seed(seed)
+    success, observations = False, [observation]
+    while True:
+        batch = preprocess_observation({k: v[None] for k, v in observation.items()})
+        with torch.inference_mode():
+            action = post(policy.select_action(pre(batch)))
+        observation, _, terminated, truncated, info = env.step(action[0].numpy())
+        observations.append(observation)
+        success = success or bool(info.get("is_success", False))
+        if terminated or truncated:
+            return observations, success
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", choices=sorted(TASKS), required=True)
@@ -68,19 +87,7 @@ def main() -> None:
     env = make_env()
     outcomes = Counter()
     for seed in range(args.seeds[0], args.seeds[1] + 1):
-        observation, _ = env.reset(seed=seed)
-        policy.reset()
-        torch.manual_seed(seed)  # the policies' own sampling (diffusion noise, IMLE latents) is reproducible
-        success, observations = False, [observation]
-        for _ in range(env.spec.max_episode_steps):
-            batch = preprocess_observation({k: v[None] for k, v in observation.items()})
-            with torch.inference_mode():
-                action = post(policy.select_action(pre(batch)))
-            observation, _, terminated, truncated, info = env.step(action[0].numpy())
-            observations.append(observation)
-            success = success or bool(info.get("is_success", False))  # as lerobot-eval counts it
-            if terminated or truncated:
-                break
+        observations, success = run_episode(policy, pre, post, env, seed)
         target, chosen = remembered(env, seed), chosen_by(env, observations)
         if success:
             outcomes["success"] += 1

@@ -69,9 +69,9 @@ def main() -> None:
     env = make_env()
     xs, ys, observations, labels, episodes = [], [], [], [], []
     for seed in range(args.seeds[0], args.seeds[1] + 1):
-        x, y, o = rollout(policy, pre, post, env, seed, env.spec.max_episode_steps)
+        x, y, o = rollout(policy, pre, post, env, seed)
         n = len(x)
-        xs.append(x), ys.append(y), observations.append(o[:n])
+        xs.append(x), ys.append(y), observations.append(o)
         labels += [label_of(env, seed)] * n
         episodes += [seed] * n
     env.close()

@@ -21,8 +21,8 @@ import gymnasium as gym
 import matplotlib
 import numpy as np
 import torch
-from lerobot.envs.utils import preprocess_observation
 from lerobot.policies.factory import make_pre_post_processors
+from memory_choices import run_episode
 
 from lerobot_chronos.modeling_chronos import ChronosPolicy
 from lerobot_chronos.sim.env_configs import GYM_ID
@@ -33,9 +33,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 
-def rollout(policy, pre, post, env, seed: int, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(x_t, y_t, raw observation o_t) for t = 1..steps of one closed-loop episode, each (steps, d)."""
-    tokens, contexts, observations = [], [], []
+def rollout(policy, pre, post, env, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x_t, y_t, raw observation o_t) at every step of one closed-loop episode (``run_episode``), each (T, d)."""
+    tokens, contexts = [], []
     observe = policy._observe
 
     def recording_observe(batch):
@@ -46,20 +46,11 @@ def rollout(policy, pre, post, env, seed: int, steps: int) -> tuple[np.ndarray, 
 
     policy._observe = recording_observe
     try:
-        observation, _ = env.reset(seed=seed)
-        policy.reset()
-        torch.manual_seed(seed)  # IMLE latents: the figure repeats exactly
-        for _ in range(steps):
-            observations.append(np.concatenate([observation["agent_pos"], observation["environment_state"]]))
-            batch = preprocess_observation({k: v[None] for k, v in observation.items() if not isinstance(v, dict)})
-            with torch.inference_mode():
-                action = post(policy.select_action(pre(batch)))
-            observation, _, terminated, truncated, _ = env.step(action[0].numpy())
-            if terminated or truncated:
-                break
+        observations, _ = run_episode(policy, pre, post, env, seed)
     finally:
         policy._observe = observe
-    return torch.stack(tokens).numpy(), torch.stack(contexts).numpy(), np.stack(observations)
+    raw = np.stack([np.concatenate([o["agent_pos"], o["environment_state"]]) for o in observations[: len(tokens)]])
+    return torch.stack(tokens).numpy(), torch.stack(contexts).numpy(), raw
 
 
 def first_component(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -91,7 +82,7 @@ def main() -> None:
         raise SystemExit("This figure script rolls out state-only policies.")
     pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
     env = gym.make(GYM_ID, task=args.task, max_episode_steps=args.steps)
-    (xa, ya, oa), (xb, yb, ob) = (rollout(policy, pre, post, env, s, args.steps) for s in args.seeds)
+    (xa, ya, oa), (xb, yb, ob) = (rollout(policy, pre, post, env, s) for s in args.seeds)
     env.close()
 
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
