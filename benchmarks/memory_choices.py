@@ -3,6 +3,9 @@ failure (wrong choice) from an execution failure (right choice, task not complet
 
 - put_back: the pad the block ends nearest, against the pad it came from (no choice if the block never
   reached the middle pad, or ends there);
+- swap: at every aliased scene (red on the buffer, blue on a pad, the other pad empty) the block the policy
+  moves next tells which pad it takes red to have started on (blue moves next right after red's first move,
+  red right after blue's), against the pad red did start on;
 - hidden_goal_maze: the arm the ball ends in, against the goal arm shown at the start.
 
     .venv/bin/python benchmarks/memory_choices.py --task put_back --policy PATH --seeds 1000 1019
@@ -24,7 +27,21 @@ from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 from lerobot_chronos.sim.env_configs import GYM_ID
 from lerobot_chronos.sim.hidden_goal import GOAL_NAMES
 from lerobot_chronos.sim.memory_envs import MAZE_GYM_ID
-from lerobot_chronos.sim.memory_tasks import PUT_BACK, PUT_BACK_PADS, nearest_pad, put_back_origin, put_back_poses
+from lerobot_chronos.sim.memory_tasks import (
+    ON_PAD_RADIUS,
+    PUT_BACK,
+    PUT_BACK_PADS,
+    RESTING_Z,
+    SWAP,
+    SWAP_PADS,
+    nearest_pad,
+    put_back_origin,
+    put_back_poses,
+    swap_layout,
+    swap_poses,
+)
+
+MOVED = 0.02  # a block this far (metres) from where it was has been picked up
 
 
 def put_back_env() -> gym.Env:
@@ -32,21 +49,55 @@ def put_back_env() -> gym.Env:
     return gym.make(GYM_ID, task="put_back", max_episode_steps=PUT_BACK.episode_length)
 
 
-def put_back_chosen(env: gym.Env, observations: list[dict]) -> str | None:
-    """The pad of origin the block ends nearest; None if it never reached the middle pad (nothing to
+def put_back_chosen(env: gym.Env, observations: list[dict]) -> list[str]:
+    """The pad of origin the block ends nearest; no choice if it never reached the middle pad (nothing to
     remember yet) or ends nearest it."""
     pads = [nearest_pad(np.asarray(o["environment_state"][:2]), PUT_BACK_PADS) for o in observations]
-    return pads[-1] if "middle" in pads and pads[-1] != "middle" else None
+    return [pads[-1]] if "middle" in pads and pads[-1] != "middle" else []
 
 
-def maze_chosen(env: gym.Env, observations: list[dict]) -> str | None:
-    """The arm the ball ends in; None outside the arms."""
+def swap_env() -> gym.Env:
+    """Swap capped at its episode length, as ``lerobot-eval --env.task=swap`` runs it."""
+    return gym.make(GYM_ID, task="swap", max_episode_steps=SWAP.episode_length)
+
+
+def resting_pad(pose: np.ndarray) -> str | None:
+    """The swap pad a block (free-joint pose) stands on, or None."""
+    pad = nearest_pad(pose[:2], SWAP_PADS)
+    return pad if np.linalg.norm(pose[:2] - SWAP_PADS[pad]) < ON_PAD_RADIUS and pose[2] < RESTING_Z else None
+
+
+def swap_chosen(env: gym.Env, observations: list[dict]) -> list[str]:
+    """At each arrival at the aliased scene (red resting on the buffer, blue on pad P), the pad the policy
+    takes red to have started on: the empty pad if it moves blue next (red's first move is behind), P if it
+    moves red (blue's move is behind)."""
+    poses = np.array([o["environment_state"] for o in observations])
+    red, blue = poses[:, 0:7], poses[:, 7:14]
+    choices, arrived = [], False
+    for t in range(len(poses)):
+        blue_pad = resting_pad(blue[t])
+        aliased = resting_pad(red[t]) == "buffer" and blue_pad is not None
+        if aliased and not arrived:
+            empty_pad = "pad_1" if blue_pad == "pad_0" else "pad_0"
+            red_moved = np.linalg.norm(red[t:, :3] - red[t, :3], axis=1) > MOVED
+            blue_moved = np.linalg.norm(blue[t:, :3] - blue[t, :3], axis=1) > MOVED
+            if red_moved.any() or blue_moved.any():
+                red_first = red_moved.argmax() if red_moved.any() else len(red_moved)
+                blue_first = blue_moved.argmax() if blue_moved.any() else len(blue_moved)
+                choices.append(blue_pad if red_first < blue_first else empty_pad)
+        arrived = aliased
+    return choices
+
+
+def maze_chosen(env: gym.Env, observations: list[dict]) -> list[str]:
+    """The arm the ball ends in; no choice outside the arms."""
     arm = env.unwrapped.current_arm()
-    return None if arm is None else GOAL_NAMES[arm]
+    return [] if arm is None else [GOAL_NAMES[arm]]
 
 
-TASKS = {  # env factory; what episode `seed` must remember, after reset(seed); what the policy chose
+TASKS = {  # env factory; what episode `seed` must remember, after reset(seed); the choices the policy made
     "put_back": (put_back_env, lambda env, seed: put_back_origin(put_back_poses(seed)), put_back_chosen),
+    "swap": (swap_env, lambda env, seed: swap_layout(swap_poses(seed))[0], swap_chosen),
     "hidden_goal_maze": (
         lambda: gym.make(MAZE_GYM_ID),
         lambda env, seed: GOAL_NAMES[env.unwrapped.goal_arm],
@@ -91,11 +142,11 @@ def main() -> None:
         target, chosen = remembered(env, seed), chosen_by(env, observations)
         if success:
             outcomes["success"] += 1
-        elif chosen is None:
+        elif not chosen:
             outcomes["no choice made"] += 1
         else:
-            outcomes["right choice, not completed" if chosen == target else "wrong choice"] += 1
-        print(f"seed {seed}: must choose {target}, chose {chosen or 'nothing'}, success {success}")
+            outcomes["right choice, not completed" if set(chosen) == {target} else "wrong choice"] += 1
+        print(f"seed {seed}: must choose {target}, chose {', '.join(chosen) or 'nothing'}, success {success}")
     print(dict(outcomes))
 
 

@@ -3,8 +3,8 @@ aliased moments? The quantitative companion of representation_figure.py.
 
 Rolls out a trained state-only Chronos policy on many seeds, records x_t, y_t and the raw observation o_t
 at every step, and labels each step with what the episode must remember (put_back: the pad of origin;
-hidden_goal_maze: the goal arm). A step is aliased when some step of an episode with another label has an
-observation within ALIASED (1 cm / 0.01 rad) in every coordinate. On the aliased steps, a linear probe
+swap: the pad red started on; hidden_goal_maze: the goal arm). A step is aliased when some step of an
+episode with another label has an observation within ALIASED (1 cm / 0.01 rad) in every coordinate. On the aliased steps, a linear probe
 (ridge regression, fitted on even seeds and scored on odd seeds and vice versa, classes weighted equally)
 predicts the label from x_t and from y_t; the script prints both balanced accuracies beside chance (1 / number of labels). x_t near chance and y_t well above it is the paper's claim.
 
