@@ -79,8 +79,13 @@ def trained_steps(train_dir: Path) -> int:
     return json.loads(state.read_text())["step"]
 
 
+def run_name(policy: str, imle_samples: int | None) -> str:
+    """The pair's name in file names and the table: the policy, or ``chronos-k<K>`` for another IMLE K."""
+    return policy if imle_samples is None else f"{policy}-k{imle_samples}"
+
+
 def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, eval_seed: int, work: Path,
-        resume: bool) -> dict:
+        resume: bool, imle_samples: int | None = None) -> dict:
     data = work / f"data_{task}_{episodes}"
     repo_id = f"local/{task}_scripted"
     work.mkdir(parents=True, exist_ok=True)
@@ -90,7 +95,10 @@ def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, e
     flags, batch_size = POLICIES[policy]
     if policy == "chronos":  # the episode window matches the task's episode length
         flags = {**flags, "max_episode_length": episode_length(task)}
-    train_dir, eval_dir = work / f"train_{task}_{policy}", work / f"eval_{task}_{policy}_{steps}steps"
+        if imle_samples is not None:
+            flags["imle_samples"] = imle_samples
+    name = run_name(policy, imle_samples)
+    train_dir, eval_dir = work / f"train_{task}_{name}", work / f"eval_{task}_{name}_{steps}steps"
     for d in [eval_dir] if resume else [train_dir, eval_dir]:
         if d.exists():
             raise SystemExit(f"{d} exists from an earlier run; remove it to run this pair again.")
@@ -99,20 +107,20 @@ def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, e
         resumed_from = trained_steps(train_dir)
         if resumed_from >= steps:
             raise SystemExit(f"{train_dir} already has {resumed_from} steps; --steps must be larger to resume.")
-        earlier = RESULTS / f"{task}_{policy}_{resumed_from}steps.json"
+        earlier = RESULTS / f"{task}_{name}_{resumed_from}steps.json"
         if not earlier.exists():
             raise SystemExit(f"--resume adds the earlier training time from {earlier}, which does not exist.")
         earlier_seconds = json.loads(earlier.read_text())["seconds"]["train"]
         command = resume_command(train_dir, steps)
     else:
         command = train_command(policy, flags, repo_id, data, train_dir, steps, batch_size)
-    train_seconds = earlier_seconds + run_stage("train", command, work / f"train_{task}_{policy}_{steps}steps.log")
+    train_seconds = earlier_seconds + run_stage("train", command, work / f"train_{task}_{name}_{steps}steps.log")
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
     eval_seconds = run_stage("eval", eval_command(checkpoint, task, [], eval_dir, eval_episodes, 10, eval_seed),
-                             work / f"eval_{task}_{policy}.log")
+                             work / f"eval_{task}_{name}.log")
     return {
         "task": task,
-        "policy": policy,
+        "policy": name,
         "observations": "observation.state + observation.environment_state",
         "demonstrations": episodes,
         "demonstration_seeds": f"the first {episodes} successful seeds from 0",
@@ -151,6 +159,7 @@ def main() -> None:
     parser.add_argument("--eval-seed", type=int, default=1000)
     parser.add_argument("--work", type=Path, default=Path("outputs/bench_aloha"))
     parser.add_argument("--resume", action="store_true", help="continue the pair's earlier run in --work to --steps")
+    parser.add_argument("--imle-samples", type=int, help="Chronos only: IMLE candidates K (default: ChronosConfig.imle_samples)")
     parser.add_argument("--table", action="store_true", help="print the table of committed results and exit")
     args = parser.parse_args()
     if args.table:
@@ -158,10 +167,12 @@ def main() -> None:
         return
     if not (args.task and args.policy):
         parser.error("--task and --policy are required (or --table)")
+    if args.imle_samples is not None and (args.policy != "chronos" or args.imle_samples < 1):
+        parser.error("--imle-samples is a positive number of IMLE candidates, for --policy chronos only")
     result = run(args.task, args.policy, args.episodes, args.steps, args.eval_episodes, args.eval_seed, args.work,
-                 args.resume)
+                 args.resume, args.imle_samples)
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / f"{args.task}_{args.policy}_{args.steps}steps.json").write_text(json.dumps(result, indent=2) + "\n")
+    (RESULTS / f"{args.task}_{run_name(args.policy, args.imle_samples)}_{args.steps}steps.json").write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2))
 
 
