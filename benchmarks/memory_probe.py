@@ -6,7 +6,13 @@ at every step, and labels each step with what the episode must remember (put_bac
 swap: the pad red started on; hidden_goal_maze: the goal arm). A step is aliased when some step of an
 episode with another label has an observation within ALIASED (1 cm / 0.01 rad) in every coordinate. On the aliased steps, a linear probe
 (ridge regression, fitted on even seeds and scored on odd seeds and vice versa, classes weighted equally)
-predicts the label from x_t and from y_t; the script prints both balanced accuracies beside chance (1 / number of labels). x_t near chance and y_t well above it is the paper's claim.
+predicts the label from x_t and from y_t; the script prints both balanced accuracies beside chance (1 / number of
+labels). x_t near chance and y_t well above it is the paper's claim.
+
+Closed-loop rollouts rarely repeat an observation to that tolerance (velocities drift apart), so the aliased
+steps can be few and from few episodes. The script therefore also probes every step, window by window of
+WINDOW steps of episode time, from the raw observation o_t as well: where o_t is near chance the window is
+aliased in the linear sense, and y_t above it is memory.
 
     .venv/bin/python benchmarks/memory_probe.py --policy PATH --task put_back --seeds 1000 1029
 """
@@ -22,6 +28,7 @@ from representation_figure import ALIASED, rollout
 from lerobot_chronos.modeling_chronos import ChronosPolicy
 
 RIDGE = 1.0  # ridge penalty of the probe, on standardised features
+WINDOW = 20  # steps of episode time per window of the time-resolved probe
 
 def aliased_steps(observations: np.ndarray, labels: np.ndarray, chunk: int = 512) -> np.ndarray:
     """Mask of the steps with an observation within ALIASED of a step carrying another label."""
@@ -55,6 +62,12 @@ def two_fold_accuracy(features: np.ndarray, labels: np.ndarray, episodes: np.nda
     return float(np.mean([np.mean(predicted[labels == c] == c) for c in classes]))
 
 
+def scorable(labels: np.ndarray, episodes: np.ndarray, n_classes: int) -> bool:
+    """Whether every one of the n_classes labels has steps in both folds (even and odd seeds): a label missing
+    from a training fold can never be predicted, which would pull the score below chance."""
+    return len({(label, seed % 2) for label, seed in zip(labels, episodes)}) == 2 * n_classes
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", required=True)
@@ -67,24 +80,35 @@ def main() -> None:
     pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
     make_env, label_of, _ = TASKS[args.task]
     env = make_env()
-    xs, ys, observations, labels, episodes = [], [], [], [], []
+    xs, ys, observations, labels, episodes, times = [], [], [], [], [], []
     for seed in range(args.seeds[0], args.seeds[1] + 1):
         x, y, o = rollout(policy, pre, post, env, seed)
         n = len(x)
         xs.append(x), ys.append(y), observations.append(o)
         labels += [label_of(env, seed)] * n
         episodes += [seed] * n
+        times += range(n)
     env.close()
     x, y, o = np.concatenate(xs), np.concatenate(ys), np.concatenate(observations)
-    labels, episodes = np.array(labels), np.array(episodes)
+    labels, episodes, times = np.array(labels), np.array(episodes), np.array(times)
     mask = aliased_steps(o, labels)
-    chance = 1 / len(np.unique(labels[mask])) if mask.any() else float("nan")
+    n_classes = len(np.unique(labels))
     print(f"{args.task}: {len(np.unique(episodes))} episodes, {len(labels)} steps, {mask.sum()} aliased "
-          f"(observation within {ALIASED} of a step with another label)")
-    if mask.any():
+          f"(observation within {ALIASED} of a step with another label), from {len(np.unique(episodes[mask]))} episodes")
+    if scorable(labels[mask], episodes[mask], n_classes):
         for name, features in (("x_t", x), ("y_t", y)):
             accuracy = two_fold_accuracy(features[mask], labels[mask], episodes[mask])
-            print(f"  label from {name} at aliased steps: {100 * accuracy:.0f}% balanced accuracy (chance {100 * chance:.0f}%)")
+            print(f"  label from {name} at aliased steps: {100 * accuracy:.0f}% balanced accuracy (chance {100 / n_classes:.0f}%)")
+    else:
+        print("  not scored: the aliased steps do not cover every label in both folds (even and odd seeds)")
+    print(f"label by window of episode time, every step (balanced accuracy, chance {100 / n_classes:.0f}%):")
+    for start in range(0, times.max() + 1, WINDOW):
+        window = (times >= start) & (times < start + WINDOW)
+        if not scorable(labels[window], episodes[window], n_classes):
+            continue
+        scores = [two_fold_accuracy(f[window], labels[window], episodes[window]) for f in (o, x, y)]
+        print(f"  t {start}-{start + WINDOW - 1} ({len(np.unique(episodes[window]))} episodes): "
+              + ", ".join(f"{name} {100 * a:.0f}%" for name, a in zip(("o_t", "x_t", "y_t"), scores)))
 
 
 if __name__ == "__main__":
