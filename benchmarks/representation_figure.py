@@ -3,7 +3,7 @@ whose histories differ, and plot the first principal component of the state toke
 history context y_t over time. Where the two episodes look alike (aliased moments), x_t cannot tell
 them apart; if memory works, y_t still can.
 
-    .venv/bin/python benchmarks/representation_figure.py --policy PATH --task put_back --seeds 0 2 \
+    .venv/bin/python benchmarks/representation_figure.py --policy PATH --task put_back --seeds 1000 1001 \
         --out benchmarks/results/representation_put_back.png
 
 The PCA is fitted on the tokens of both episodes together (one basis per signal). The first component
@@ -17,15 +17,13 @@ mean distances.
 import argparse
 from pathlib import Path
 
-import gymnasium as gym
 import matplotlib
 import numpy as np
 import torch
 from lerobot.policies.factory import make_pre_post_processors
-from memory_choices import run_episode
+from memory_choices import TASKS, run_episode
 
 from lerobot_chronos.modeling_chronos import ChronosPolicy
-from lerobot_chronos.sim.env_configs import GYM_ID
 
 ALIASED = 0.01  # largest coordinate difference (m or rad) between two observations called aliased
 
@@ -71,9 +69,8 @@ def episode_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", required=True)
-    parser.add_argument("--task", required=True)
+    parser.add_argument("--task", choices=sorted(TASKS), required=True)
     parser.add_argument("--seeds", type=int, nargs=2, required=True, help="two seeds with different histories")
-    parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
 
@@ -81,7 +78,7 @@ def main() -> None:
     if policy.config.image_features:
         raise SystemExit("This figure script rolls out state-only policies.")
     pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
-    env = gym.make(GYM_ID, task=args.task, max_episode_steps=args.steps)
+    env = TASKS[args.task][0]()  # capped at the task's episode length, as lerobot-eval runs it
     (xa, ya, oa), (xb, yb, ob) = (rollout(policy, pre, post, env, s) for s in args.seeds)
     env.close()
 
@@ -101,8 +98,8 @@ def main() -> None:
                          color="grey", alpha=0.2, label="aliased observations")
     axes[2].set_ylabel("distance between\nthe two episodes")
     axes[2].legend(loc="upper right")
-    print(f"aliased steps (observations within {ALIASED}): {aliased.sum()} of {n}; there, mean distance "
-          f"x_t {dx[aliased].mean():.3f}, y_t {dy[aliased].mean():.3f}")
+    there = f"; there, mean distance x_t {dx[aliased].mean():.3f}, y_t {dy[aliased].mean():.3f}" if aliased.any() else ""
+    print(f"aliased steps (observations within {ALIASED}): {aliased.sum()} of {n}{there}")
     axes[-1].set_xlabel("control step t")
     fig.suptitle(f"Chronos on {args.task}: first principal component over time")
     fig.tight_layout()
