@@ -47,7 +47,10 @@ class ChronosConfig(PreTrainedConfig):
         ssm_layers, ssm_state_dim, ssm_expand, ssm_conv_width, ssm_head_dim: the Mamba-2 style stack.
         ssm_scan_chunk_size: chunk length of the parallel (SSD) scan used in training.
         condition_dim: size of c_t = Gamma(y_t, x_t) (eq. condition_mlp).
-        imle_samples: K candidates per condition (eq. imle_samples).
+        imle_samples: K candidates per condition (eq. imle_samples). K trades mode coverage for memory: with
+            K at least the number of modes at an aliased moment, a generator that ignores y_t meets the
+            nearest-sample objective nearly as well as one that uses it (hidden-goal maze, 2000 steps:
+            K=5 28%, K=1 94%; README). Use 1 where the demonstrations are unimodal given the history.
         imle_distance: d(., .) of eq. imle_nearest, mean over the chunk in normalised action space.
         generator_dim, generator_blocks: width and depth of the FiLM 1D-conv generator G.
         bridge_hidden_dim: width of the acceleration field f_psi.
