@@ -28,15 +28,14 @@ from lerobot_chronos.sim.env_configs import GYM_ID
 from lerobot_chronos.sim.hidden_goal import GOAL_NAMES
 from lerobot_chronos.sim.memory_envs import MAZE_GYM_ID
 from lerobot_chronos.sim.memory_tasks import (
-    ON_PAD_RADIUS,
     PUT_BACK,
     PUT_BACK_PADS,
-    RESTING_Z,
     SWAP,
     SWAP_PADS,
     nearest_pad,
     put_back_origin,
     put_back_poses,
+    stands_on,
     swap_layout,
     swap_poses,
 )
@@ -64,7 +63,7 @@ def swap_env() -> gym.Env:
 def resting_pad(pose: np.ndarray) -> str | None:
     """The swap pad a block (free-joint pose) stands on, or None."""
     pad = nearest_pad(pose[:2], SWAP_PADS)
-    return pad if np.linalg.norm(pose[:2] - SWAP_PADS[pad]) < ON_PAD_RADIUS and pose[2] < RESTING_Z else None
+    return pad if stands_on(pose[:3], SWAP_PADS[pad]) else None
 
 
 def swap_chosen(env: gym.Env, observations: list[dict]) -> list[str]:

@@ -4,10 +4,10 @@ aliased moments? The quantitative companion of representation_figure.py.
 Rolls out a trained state-only Chronos policy on many seeds, records x_t, y_t and the raw observation o_t
 at every step, and labels each step with what the episode must remember (put_back: the pad of origin;
 swap: the pad red started on; hidden_goal_maze: the goal arm). A step is aliased when some step of an
-episode with another label has an observation within ALIASED (1 cm / 0.01 rad) in every coordinate. On the aliased steps, a linear probe
-(ridge regression, fitted on even seeds and scored on odd seeds and vice versa, classes weighted equally)
-predicts the label from x_t and from y_t; the script prints both balanced accuracies beside chance (1 / number of
-labels). x_t near chance and y_t well above it is the paper's claim.
+episode with another label has an observation within ALIASED (1 cm / 0.01 rad) in every coordinate. On
+the aliased steps, a linear probe (ridge regression, fitted on even seeds and scored on odd seeds and vice
+versa, classes weighted equally) predicts the label from x_t and from y_t; the script prints both balanced
+accuracies beside chance (1 / number of labels). x_t near chance and y_t well above it is the paper's claim.
 
 Closed-loop rollouts rarely repeat an observation to that tolerance (velocities drift apart), so the aliased
 steps can be few and from few episodes. The script therefore also probes every step, window by window of
@@ -29,6 +29,7 @@ from lerobot_chronos.modeling_chronos import ChronosPolicy
 
 RIDGE = 1.0  # ridge penalty of the probe, on standardised features
 WINDOW = 20  # steps of episode time per window of the time-resolved probe
+
 
 def aliased_steps(observations: np.ndarray, labels: np.ndarray, chunk: int = 512) -> np.ndarray:
     """Mask of the steps with an observation within ALIASED of a step carrying another label."""

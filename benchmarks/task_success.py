@@ -172,7 +172,7 @@ def main() -> None:
     result = run(args.task, args.policy, args.episodes, args.steps, args.eval_episodes, args.eval_seed, args.work,
                  args.resume, args.imle_samples)
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / f"{args.task}_{run_name(args.policy, args.imle_samples)}_{args.steps}steps.json").write_text(json.dumps(result, indent=2) + "\n")
+    (RESULTS / f"{args.task}_{result['policy']}_{args.steps}steps.json").write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2))
 
 

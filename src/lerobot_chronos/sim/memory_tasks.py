@@ -301,12 +301,14 @@ def nearest_pad(xy: np.ndarray, pads: Mapping[str, np.ndarray]) -> str:
     return min(pads, key=lambda name: float(np.linalg.norm(pads[name] - np.asarray(xy)[:2])))
 
 
+def stands_on(xyz: np.ndarray, pad_xy: np.ndarray) -> bool:
+    """Whether a block centred at ``xyz`` stands upright on the pad at ``pad_xy``."""
+    return bool(np.linalg.norm(xyz[:2] - pad_xy) < ON_PAD_RADIUS and xyz[2] < RESTING_Z)
+
+
 def rests_on_pad(physics, pairs: set[frozenset[str]], block: str, pad_xy: np.ndarray) -> bool:
     """Whether ``block`` stands upright on the pad at ``pad_xy``, released by both grippers."""
-    xyz = physics.named.data.xpos[block]
-    return bool(
-        np.linalg.norm(xyz[:2] - pad_xy) < ON_PAD_RADIUS and xyz[2] < RESTING_Z and not touching(pairs, block, FINGERS)
-    )
+    return stands_on(physics.named.data.xpos[block], pad_xy) and not touching(pairs, block, FINGERS)
 
 
 # ---------------------------------------------------------------------------------------------
