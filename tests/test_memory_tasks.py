@@ -18,7 +18,7 @@ from lerobot_chronos.sim.env_configs import ChronosAlohaEnvConfig
 from lerobot_chronos.sim.memory_tasks import PUT_BACK, PUT_BACK_PADS, SWAP, SWAP_PADS, home_frames, with_variant
 
 SEED = 0
-OBS_ATOL = 0.01  # rad / m; measured differences at the aliased moments are below 0.004
+OBS_ATOL = 0.01  # rad / m (swap); measured differences at the aliased moments are below 0.004
 ACTION_GAP = 0.3  # rad; the expert's next moves differ by about 0.6
 
 
@@ -70,8 +70,13 @@ def test_put_back_is_memory_dependent_and_the_expert_succeeds(put_back_episodes)
     assert all(episode.success for episode in put_back_episodes)
     frame = home_frames("put_back")[0]
     observations = [_observation(episode.replay, frame) for episode in put_back_episodes]
+    # Equal to the sensors' resolution: joints and tilt to one step, the block's place to the
+    # expert's placement precision (2 mm). At the simulator's precision the tilt and height told
+    # the origins apart (see PUT_BACK_SENSORS).
+    sensors = PUT_BACK.sensor_resolution
+    tolerance = np.r_[np.full(14, sensors.state), np.full(3, 2 * sensors.position), np.full(4, sensors.orientation)]
     for other in observations[1:]:
-        np.testing.assert_allclose(other, observations[0], atol=OBS_ATOL)
+        assert (np.abs(other - observations[0]) <= tolerance + 1e-9).all()
     # Not trivially: the observation holds the block on the middle pad, the arm at home.
     offset = put_back_episodes[0].replay.env_states[0][:2] - PUT_BACK_PADS["origin_0"]
     np.testing.assert_allclose(observations[0][14:16], PUT_BACK_PADS["middle"] + offset, atol=0.003)
@@ -83,6 +88,18 @@ def test_put_back_is_memory_dependent_and_the_expert_succeeds(put_back_episodes)
     # And the block ends where it started.
     for episode in put_back_episodes:
         np.testing.assert_allclose(episode.replay.env_states[-1][:2], episode.replay.env_states[0][:2], atol=0.005)
+
+
+def test_put_back_observes_at_the_sensor_resolution(put_back_episodes):
+    """Observed values lie on the sensors' grid, within half a step of the simulator's."""
+    sensors = PUT_BACK.sensor_resolution
+    replay = put_back_episodes[0].replay
+    pose_steps = np.r_[np.full(3, sensors.position), np.full(4, sensors.orientation)]
+    for values, steps in ((replay.states, sensors.state), (replay.env_states, pose_steps)):
+        np.testing.assert_allclose(values / steps, np.round(values / steps), atol=1e-6)
+    exact = replay.qpos[:, aloha_scripted.ARM_QPOS :]
+    assert (np.abs(replay.env_states - exact) <= pose_steps / 2 + 1e-12).all()
+    assert not np.array_equal(replay.env_states, exact)
 
 
 def test_swap_is_memory_dependent_and_the_expert_succeeds(swap_episodes):
@@ -166,7 +183,7 @@ def test_blocks_land_where_planned(put_back_episodes, swap_episodes):
     for name, episodes in (("put_back", put_back_episodes), ("swap", swap_episodes)):
         spec = memory_tasks.SPECS[name]
         for episode in episodes:
-            states = episode.replay.env_states
+            states = episode.replay.qpos[:, aloha_scripted.ARM_QPOS :]  # exact, not as observed
             start = states[0]
             moves = spec.moves(start)
             for k, ((block, move), frame) in enumerate(zip(moves, home_frames(name), strict=True)):
@@ -225,7 +242,8 @@ def test_hidden_goal_is_memory_dependent_and_the_expert_succeeds(maze_env):
     assert (left.env_states[:visible, 2] == 1).all() and not left.env_states[visible:].any()
     assert not np.allclose(left.env_states[0], right.env_states[0])  # the goals were shown, and differ
     switch = left.switch_step
-    assert switch == right.switch_step and switch > visible + 50  # remembered for 50+ steps
+    # Remembered for 100+ steps: longer than ACT's chunk (100 actions) planned while the goal is shown.
+    assert switch == right.switch_step and switch > visible + 100
     np.testing.assert_array_equal(left.states[visible : switch + 1], right.states[visible : switch + 1])
     np.testing.assert_array_equal(left.env_states[visible : switch + 1], right.env_states[visible : switch + 1])
     gap = np.abs(left.actions[switch : switch + 20] - right.actions[switch : switch + 20]).max()

@@ -140,8 +140,14 @@ def joint_state(physics) -> np.ndarray:
 
 
 def env_state(physics) -> np.ndarray:
-    """``observation.environment_state``: the objects' free-joint poses."""
+    """The objects' free-joint poses, as the simulator has them."""
     return physics.data.qpos[ARM_QPOS:].copy()
+
+
+def observe(task: AlohaTask, physics) -> tuple[np.ndarray, np.ndarray]:
+    """``observation.state`` and ``observation.environment_state``, at ``task.sensor_resolution``."""
+    state, poses = joint_state(physics), env_state(physics)
+    return task.sensor_resolution.quantize(state, poses) if task.sensor_resolution else (state, poses)
 
 
 def joint_command_to_ctrl(action: np.ndarray) -> np.ndarray:
@@ -336,7 +342,7 @@ class Replay(NamedTuple):
     env_states: np.ndarray  # (T, 7 * n_objects) observation.environment_state
     actions: np.ndarray  # (T, 14) action
     rewards: np.ndarray  # (T,) reward after step t
-    qpos: np.ndarray  # (T, nq) full configuration at each frame, to render it afterwards
+    qpos: np.ndarray  # (T, nq) full configuration at each frame (exact), to render it afterwards
     success: bool  # reward reached task.max_reward at some step
 
 
@@ -378,8 +384,9 @@ def replay(
     env.reset()
     states, env_states, qpos, rewards = [], [], [], []
     for action in actions:
-        states.append(joint_state(env.physics))
-        env_states.append(env_state(env.physics))
+        state, poses = observe(task, env.physics)
+        states.append(state)
+        env_states.append(poses)
         qpos.append(env.physics.data.qpos.copy())
         rewards.append(env.step(action).reward)
     rewards = np.asarray(rewards, dtype=np.float64)

@@ -81,6 +81,28 @@ class InitialState(NamedTuple):
 RewardFn = Callable[[Any], float]
 
 
+class SensorResolution(NamedTuple):
+    """Steps in which a task reports its observations, as real sensors would.
+
+    A simulator's exact values can carry traces of the past that no camera or encoder would see
+    (a block carried from one pad rests tilted by a quarter of a degree more than one carried from
+    another); a memory task must not leak its answer through them.
+    """
+
+    state: float  # observation.state: joint angles (rad) and normalised gripper openings
+    position: float  # m, the objects' positions in observation.environment_state
+    orientation: float  # the objects' quaternion components
+
+    def quantize(self, state: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(state, poses)`` rounded to the nearest step; ``poses`` is ``(7 * n_objects,)``."""
+        steps = np.tile(np.r_[np.full(3, self.position), np.full(4, self.orientation)], len(poses) // 7)
+        return _round_to(state, self.state), _round_to(poses, steps)
+
+
+def _round_to(values: np.ndarray, step: float | np.ndarray) -> np.ndarray:
+    return np.round(values / step) * step
+
+
 @dataclass(frozen=True)
 class AlohaTask:
     """A scripted bimanual ALOHA task.
@@ -98,6 +120,7 @@ class AlohaTask:
         max_reward: reward that marks success.
         episode_length: control steps per recorded episode.
         asset_dirs: folders whose files the scenes may include or reference by name.
+        sensor_resolution: steps in which observations are reported; None: the simulator's values.
     """
 
     name: str
@@ -111,6 +134,7 @@ class AlohaTask:
     max_reward: float = 4.0
     episode_length: int = EPISODE_LENGTH
     asset_dirs: tuple[Traversable, ...] = (GYM_ALOHA_ASSETS,)
+    sensor_resolution: SensorResolution | None = None
 
     @property
     def env_state_dim(self) -> int:

@@ -23,7 +23,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from lerobot_chronos.sim.aloha_scripted import env_state, joint_environment, joint_state
+from lerobot_chronos.sim.aloha_scripted import joint_environment, observe
 from lerobot_chronos.sim.aloha_tasks import FPS, get_task
 from lerobot_chronos.sim.rendering import RENDER_QUALITIES, CameraRig, RenderQuality
 
@@ -78,10 +78,10 @@ class ChronosAlohaEnv(gym.Env):
         self.action_space = spaces.Box(low=-1.0, high=1.0, shape=(14,), dtype=np.float32)
 
     def _observation(self) -> dict:
-        physics = self._env.physics
-        observation = {"agent_pos": joint_state(physics)}
+        state, poses = observe(self.aloha_task, self._env.physics)
+        observation = {"agent_pos": state}
         if self.environment_state:
-            observation["environment_state"] = env_state(physics)
+            observation["environment_state"] = poses
         if self._rig is not None:
             observation["pixels"] = self._rig.render()
         return observation

@@ -9,7 +9,7 @@ remembered choice: 1/3.
 
 The scripted expert (``HiddenGoalExpert``) knows the true goal: it steers to the junction, then
 to the goal, with a PD law on the ball's position. Its actions do not depend on the goal until
-the ball reaches the junction, about 80 steps after the goal was hidden: there, episodes with
+the ball reaches the junction, 120-130 steps after the goal was hidden: there, episodes with
 different goals have identical observations and different expert actions (memory-dependent by
 construction; ``tests/test_memory_tasks.py`` checks it). Entering a wrong arm ends the episode.
 
@@ -22,8 +22,8 @@ Observations (LeRobot's names after ``preprocess_observation``):
 
 Actions: the force on the ball, (2,) in [-1, 1].
 
-Episodes are at most ``EPISODE_LENGTH`` steps; the expert reaches the goal in 125-140, and
-succeeded on 200/200 seeds (0-199, ``expert_episode(seed).success``).
+Episodes are at most ``EPISODE_LENGTH`` steps; the expert steers to the goal from step 131-140,
+reaches it in 179-195, and succeeded on 200/200 seeds (0-199, ``expert_episode(seed).success``).
 ``record_dataset`` (``lerobot-chronos-record-maze``) writes expert episodes as a LeRobotDataset,
 with the crash safety of ``dataset_writer.py``; ``--env.type=chronos_maze`` evaluates a policy with
 ``lerobot-eval`` (``memory_envs.py``). Needs ``gymnasium-robotics``.
@@ -53,25 +53,27 @@ from lerobot_chronos.sim.dataset_writer import (
     run_recorder_cli,
 )
 
+# The corridor is long enough that the ball reaches the junction more than 100 steps after the
+# goal was hidden: ACT's default chunk (100 actions, planned while the goal is shown) cannot cover
+# the choice, so the chunk that does is planned from an observation without the goal.
+CORRIDOR_CELLS = 6
 # The maze: 1 wall, 0 free; rows from the top (+y), columns from the left (-x), 1 m cells.
 MAZE_MAP = [
     [1, 1, 1, 1, 1, 1, 1],
     [1, 1, 1, 0, 1, 1, 1],
     [1, 1, 1, 0, 1, 1, 1],
     [1, 0, 0, 0, 0, 0, 1],
-    [1, 1, 1, 0, 1, 1, 1],
-    [1, 1, 1, 0, 1, 1, 1],
-    [1, 1, 1, 0, 1, 1, 1],
+    *[[1, 1, 1, 0, 1, 1, 1] for _ in range(CORRIDOR_CELLS)],
     [1, 1, 1, 1, 1, 1, 1],
 ]
-START_CELL = (6, 3)
+START_CELL = (3 + CORRIDOR_CELLS, 3)
 JUNCTION_CELL = (3, 3)
 GOAL_CELLS = ((3, 1), (1, 3), (3, 5))  # left, up, right
 ARM_CELLS = (((3, 1), (3, 2)), ((1, 3), (2, 3)), ((3, 4), (3, 5)))  # each arm beyond the junction
 GOAL_NAMES = ("left", "up", "right")
 GOAL_RADIUS = 0.45  # PointMaze's success distance
 GOAL_VISIBLE_STEPS = 10
-EPISODE_LENGTH = 200
+EPISODE_LENGTH = 250
 FPS = 100  # PointMaze's control rate (timestep 0.01 s, one physics step per control step)
 STATE_NAMES = ["x", "y", "vx", "vy"]
 ENV_STATE_NAMES = ["goal_x", "goal_y", "goal_visible"]
@@ -141,7 +143,7 @@ class HiddenGoalMazeEnv(gym.Env):
         )
         # Look straight down on the whole maze (PointMaze's default view is oblique).
         self._maze_env.point_env.mujoco_renderer.default_cam_config = {
-            "distance": 10.5,
+            "distance": 14.0,
             "elevation": -90.0,
             "azimuth": 90.0,
             "lookat": np.zeros(3),

@@ -9,7 +9,8 @@ work and the left one stays at its start pose.
   pad, goes home and waits there, then carries it back to the pad it came from. Once the block
   sits on the middle pad nothing shows where it came from: the origin pads look alike, and
   ``observation.environment_state`` is the block's pose only (the pads are fixed, and not
-  observed). Putting it down on a wrong origin pad ends any chance of success. Chance level of
+  observed), reported like the joints at a real sensor's resolution (``PUT_BACK_SENSORS``).
+  Putting it down on a wrong origin pad ends any chance of success. Chance level of
   the remembered choice: 1/3.
 - ``swap``: a red and a blue block sit on pads 0 and 1 (in either order), the buffer pad is
   empty. Red goes to the buffer, blue to red's pad, red to blue's pad, the arm going home between
@@ -58,6 +59,7 @@ from lerobot_chronos.sim.aloha_tasks import (
     AlohaTask,
     InitialState,
     RewardFn,
+    SensorResolution,
     Waypoint,
     contact_pairs,
     quat_about_axis,
@@ -316,6 +318,10 @@ def rests_on_pad(physics, pairs: set[frozenset[str]], block: str, pad_xy: np.nda
 
 PUT_BACK_REST = 30  # steps at home with the block on the middle pad: the aliased stretch
 PUT_BACK_EPISODE_LENGTH = 300
+# Joints in ALOHA's encoder steps (Dynamixel, 4096 counts per turn), the block's pose to 1 mm and
+# 0.01: at the simulator's precision the resting block's tilt and height (0.25 deg, 0.1 mm) and the
+# arm's joints told the origins apart in the recorded demonstrations.
+PUT_BACK_SENSORS = SensorResolution(state=2 * np.pi / 4096, position=0.001, orientation=0.01)
 
 
 def put_back_poses(seed: int, origin: int | None = None) -> np.ndarray:
@@ -397,6 +403,7 @@ PUT_BACK = AlohaTask(
     make_reward=make_put_back_reward,
     max_reward=float(PUT_BACK_STAGES.BACK),
     episode_length=PUT_BACK_EPISODE_LENGTH,
+    sensor_resolution=PUT_BACK_SENSORS,
 )
 
 # ---------------------------------------------------------------------------------------------
@@ -536,7 +543,7 @@ def replay_errors(task: AlohaTask, seeds: Sequence[int]) -> ReplayErrors:
     """
     import mujoco as mj
 
-    from lerobot_chronos.sim.aloha_scripted import joint_environment, mocap_environment, scripted_episode
+    from lerobot_chronos.sim.aloha_scripted import ARM_QPOS, joint_environment, mocap_environment, scripted_episode
 
     spec = SPECS[task.name]
     mocap_env, joint_env = mocap_environment(task), joint_environment(task)
@@ -564,7 +571,8 @@ def replay_errors(task: AlohaTask, seeds: Sequence[int]) -> ReplayErrors:
         forced = with_variant(task, variant)
         for seed in seeds:
             replay = scripted_episode(forced, seed, mocap_env, joint_env).replay
-            start = replay.env_states[0]
+            poses = replay.qpos[:, ARM_QPOS:]  # exact, not at the task's sensor resolution
+            start = poses[0]
             steps = zip(spec.moves(start), move_starts(task.name), home_frames(task.name), strict=True)
             for k, ((block, move), begin, frame) in enumerate(steps):
                 xy = start[7 * block : 7 * block + 2]
@@ -572,7 +580,7 @@ def replay_errors(task: AlohaTask, seeds: Sequence[int]) -> ReplayErrors:
                 grasp_frame = begin + to_grasp + (FIRST_APPROACH if k == 0 else 0)
                 planned_grasp = np.r_[spec.pads[move.source] + offset_xy, GRASP_Z]
                 pick.setdefault(move.source, []).append(grasp_point(replay.qpos[grasp_frame]) - planned_grasp)
-                landed = replay.env_states[min(frame, len(replay.env_states) - 1), 7 * block : 7 * block + 7]
+                landed = poses[min(frame, len(poses) - 1), 7 * block : 7 * block + 7]
                 error = np.r_[landed[:2] - (spec.pads[move.target] + offset_xy), yaw(landed[3:])]
                 place.setdefault(tuple(move), []).append(error)
     return ReplayErrors(

@@ -141,6 +141,7 @@ def record_dataset(
             "image_width": image_width if cameras else None,
             "render_quality": render_quality if cameras else None,
             "environment_state": environment_state,
+            "sensor_resolution": spec.sensor_resolution._asdict() if spec.sensor_resolution else None,
             "weld_torquescale": WELD_TORQUESCALE,
             "versions": {name: version(name) for name in ("lerobot", "gym-aloha", "mujoco", "dm-control")},
         }
