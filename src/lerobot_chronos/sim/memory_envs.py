@@ -6,7 +6,7 @@ Importing this module registers (and loads no simulator):
   on the tasks of ``memory_tasks``, capped at their episode lengths (300 and 400 steps). With
   ``lerobot-eval`` use the ALOHA env config: ``--env.type=chronos_aloha --env.task=put_back``
   (or ``swap``); its other flags (cameras, ``environment_state``, sizes) apply unchanged;
-- ``lerobot_chronos/HiddenGoalPointMaze-v0``: ``hidden_goal.HiddenGoalMazeEnv``, capped at 200 steps,
+- ``lerobot_chronos/HiddenGoalPointMaze-v0``: ``hidden_goal.HiddenGoalMazeEnv``, capped at 250 steps,
   and its env config ``--env.type=chronos_maze``::
 
       state only (no rendering)   --env.type=chronos_maze
