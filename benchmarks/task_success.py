@@ -137,7 +137,8 @@ def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, e
 
 
 def table() -> str:
-    rows = [json.loads(p.read_text()) for p in sorted(RESULTS.glob("*steps.json"))]
+    rows = sorted((json.loads(p.read_text()) for p in RESULTS.glob("*steps.json")),
+                  key=lambda r: (r["task"], r["policy"], r["train_steps"]))
     lines = ["| task | chance | policy | success | demos | steps | batch | train s | eval episodes (seeds) |",
              "|---|---:|---|---:|---:|---:|---|---:|---|"]
     for r in rows:
