@@ -50,7 +50,7 @@ class ChronosConfig(PreTrainedConfig):
         imle_samples: K candidates per condition (eq. imle_samples). K trades mode coverage for memory: with
             K at least the number of modes at an aliased moment, a generator that ignores y_t meets the
             nearest-sample objective nearly as well as one that uses it (hidden-goal maze, 2000 steps:
-            K=5 26%, at chance, K=1 40%, and 74% after 10000; README). Try 1 when a remembered choice
+            K=5 26%, at chance, K=1 40%, and 82% after 15000; README). Try 1 when a remembered choice
             stays at chance and the demonstrations are unimodal given the history.
         imle_distance: d(., .) of eq. imle_nearest, mean over the chunk in normalised action space.
         generator_dim, generator_blocks: width and depth of the FiLM 1D-conv generator G.
