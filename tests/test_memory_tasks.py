@@ -94,10 +94,10 @@ def test_put_back_observes_at_the_sensor_resolution(put_back_episodes):
     """Observed values lie on the sensors' grid, within half a step of the simulator's."""
     sensors = PUT_BACK.sensor_resolution
     replay = put_back_episodes[0].replay
-    pose_steps = np.r_[np.full(3, sensors.position), np.full(4, sensors.orientation)]
+    pose_steps = sensors.pose_steps()
     for values, steps in ((replay.states, sensors.state), (replay.env_states, pose_steps)):
         np.testing.assert_allclose(values / steps, np.round(values / steps), atol=1e-6)
-    exact = replay.qpos[:, aloha_scripted.ARM_QPOS :]
+    exact = replay.exact_object_poses
     assert (np.abs(replay.env_states - exact) <= pose_steps / 2 + 1e-12).all()
     assert not np.array_equal(replay.env_states, exact)
 
@@ -183,7 +183,7 @@ def test_blocks_land_where_planned(put_back_episodes, swap_episodes):
     for name, episodes in (("put_back", put_back_episodes), ("swap", swap_episodes)):
         spec = memory_tasks.SPECS[name]
         for episode in episodes:
-            states = episode.replay.qpos[:, aloha_scripted.ARM_QPOS :]  # exact, not as observed
+            states = episode.replay.exact_object_poses
             start = states[0]
             moves = spec.moves(start)
             for k, ((block, move), frame) in enumerate(zip(moves, home_frames(name), strict=True)):

@@ -345,6 +345,11 @@ class Replay(NamedTuple):
     qpos: np.ndarray  # (T, nq) full configuration at each frame (exact), to render it afterwards
     success: bool  # reward reached task.max_reward at some step
 
+    @property
+    def exact_object_poses(self) -> np.ndarray:
+        """(T, 7 * n_objects) the objects' poses as simulated, not at the task's sensor resolution."""
+        return self.qpos[:, ARM_QPOS:]
+
 
 class ScriptedEpisode(NamedTuple):
     seed: int

@@ -93,10 +93,13 @@ class SensorResolution(NamedTuple):
     position: float  # m, the objects' positions in observation.environment_state
     orientation: float  # the objects' quaternion components
 
+    def pose_steps(self, n_objects: int = 1) -> np.ndarray:
+        """The step of each coordinate of ``n_objects`` poses, ``(7 * n_objects,)``."""
+        return np.tile(np.r_[np.full(3, self.position), np.full(4, self.orientation)], n_objects)
+
     def quantize(self, state: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(state, poses)`` rounded to the nearest step; ``poses`` is ``(7 * n_objects,)``."""
-        steps = np.tile(np.r_[np.full(3, self.position), np.full(4, self.orientation)], len(poses) // 7)
-        return _round_to(state, self.state), _round_to(poses, steps)
+        return _round_to(state, self.state), _round_to(poses, self.pose_steps(len(poses) // 7))
 
 
 def _round_to(values: np.ndarray, step: float | np.ndarray) -> np.ndarray:

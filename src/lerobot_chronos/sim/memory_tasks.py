@@ -543,7 +543,7 @@ def replay_errors(task: AlohaTask, seeds: Sequence[int]) -> ReplayErrors:
     """
     import mujoco as mj
 
-    from lerobot_chronos.sim.aloha_scripted import ARM_QPOS, joint_environment, mocap_environment, scripted_episode
+    from lerobot_chronos.sim.aloha_scripted import joint_environment, mocap_environment, scripted_episode
 
     spec = SPECS[task.name]
     mocap_env, joint_env = mocap_environment(task), joint_environment(task)
@@ -571,7 +571,7 @@ def replay_errors(task: AlohaTask, seeds: Sequence[int]) -> ReplayErrors:
         forced = with_variant(task, variant)
         for seed in seeds:
             replay = scripted_episode(forced, seed, mocap_env, joint_env).replay
-            poses = replay.qpos[:, ARM_QPOS:]  # exact, not at the task's sensor resolution
+            poses = replay.exact_object_poses
             start = poses[0]
             steps = zip(spec.moves(start), move_starts(task.name), home_frames(task.name), strict=True)
             for k, ((block, move), begin, frame) in enumerate(steps):
