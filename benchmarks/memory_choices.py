@@ -105,11 +105,11 @@ TASKS = {  # env factory; what episode `seed` must remember, after reset(seed); 
 }
 
 
-def run_episode(policy, pre, post, env: gym.Env, seed: int) -> tuple[list[dict], bool]:
-    """One closed-loop episode from ``reset(seed)`` until the env ends it, with ``torch.manual_seed(seed)`` so the
-    policy's own sampling (diffusion noise, IMLE latents) repeats. Returns the observations (the first and one
-    after every step) and whether the episode succeeded at any step, as lerobot-eval counts it."""
-    observation, _ = env.reset(seed=seed)
+def run_episode(policy, pre, post, env: gym.Env, seed: int, options: dict | None = None) -> tuple[list[dict], bool]:
+    """One closed-loop episode from ``reset(seed, options)`` until the env ends it, with ``torch.manual_seed(seed)``
+    so the policy's own sampling (diffusion noise, IMLE latents) repeats. Returns the observations (the first and
+    one after every step) and whether the episode succeeded at any step, as lerobot-eval counts it."""
+    observation, _ = env.reset(seed=seed, options=options)
     policy.reset()
     torch.manual_seed(seed)
     success, observations = False, [observation]

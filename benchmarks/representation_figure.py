@@ -1,9 +1,10 @@
-"""The paper's representation figure for our tasks: roll out a trained Chronos policy from two seeds
-whose histories differ, and plot the first principal component of the state token x_t and of the
-history context y_t over time. Where the two episodes look alike (aliased moments), x_t cannot tell
-them apart; if memory works, y_t still can.
+"""The paper's representation figure for our tasks: roll out a trained Chronos policy twice from the scene
+of one seed, once for each of two values of what the task must remember (put-back's pad of origin, swap's
+block layout, the maze's goal arm; the seed's offsets and start noise are shared), and plot the first
+principal component of the state token x_t and of the history context y_t over time. Where the two
+episodes look alike (aliased moments), x_t cannot tell them apart; if memory works, y_t still can.
 
-    .venv/bin/python benchmarks/representation_figure.py --policy PATH --task put_back --seeds 1000 1001 \
+    .venv/bin/python benchmarks/representation_figure.py --policy PATH --task put_back --seed 1000 --variants 0 1 \
         --out benchmarks/results/representation_put_back.png
 
 The PCA is fitted on the tokens of both episodes together (one basis per signal). The first component
@@ -26,12 +27,13 @@ from memory_choices import TASKS, run_episode
 from lerobot_chronos.modeling_chronos import ChronosPolicy
 
 ALIASED = 0.01  # largest coordinate difference (m or rad) between two observations called aliased
+RESET_OPTION = {"put_back": "variant", "swap": "variant", "hidden_goal_maze": "goal"}  # reset option naming it
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 
-def rollout(policy, pre, post, env, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def rollout(policy, pre, post, env, seed: int, options: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(x_t, y_t, raw observation o_t) at every step of one closed-loop episode (``run_episode``), each (T, d)."""
     tokens, contexts = [], []
     observe = policy._observe
@@ -44,7 +46,7 @@ def rollout(policy, pre, post, env, seed: int) -> tuple[np.ndarray, np.ndarray, 
 
     policy._observe = recording_observe
     try:
-        observations, _ = run_episode(policy, pre, post, env, seed)
+        observations, _ = run_episode(policy, pre, post, env, seed, options)
     finally:
         policy._observe = observe
     raw = np.stack([np.concatenate([o["agent_pos"], o["environment_state"]]) for o in observations[: len(tokens)]])
@@ -70,7 +72,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", required=True)
     parser.add_argument("--task", choices=sorted(TASKS), required=True)
-    parser.add_argument("--seeds", type=int, nargs=2, required=True, help="two seeds with different histories")
+    parser.add_argument("--seed", type=int, required=True, help="the scene both episodes start from")
+    parser.add_argument("--variants", type=int, nargs=2, required=True,
+                        help="the two values to remember: pad of origin / block layout / goal arm (0-based)")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
 
@@ -79,14 +83,15 @@ def main() -> None:
         raise SystemExit("This figure script rolls out state-only policies.")
     pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
     env = TASKS[args.task][0]()  # capped at the task's episode length, as lerobot-eval runs it
-    (xa, ya, oa), (xb, yb, ob) = (rollout(policy, pre, post, env, s) for s in args.seeds)
+    option = RESET_OPTION[args.task]
+    (xa, ya, oa), (xb, yb, ob) = (rollout(policy, pre, post, env, args.seed, {option: v}) for v in args.variants)
     env.close()
 
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     for ax, (name, a, b) in zip(axes[:2], [("state token $x_t$", xa, xb), ("history context $y_t$", ya, yb)], strict=True):
         pa, pb = first_component(a, b)
-        ax.plot(pa, label=f"seed {args.seeds[0]}")
-        ax.plot(pb, label=f"seed {args.seeds[1]}", linestyle="--")
+        ax.plot(pa, label=f"{option} {args.variants[0]}")
+        ax.plot(pb, label=f"{option} {args.variants[1]}", linestyle="--")
         ax.set_ylabel(f"PC1 of {name}")
         ax.legend(loc="upper right")
     dx, dy = episode_distance(xa, xb), episode_distance(ya, yb)
@@ -101,7 +106,7 @@ def main() -> None:
     there = f"; there, mean distance x_t {dx[aliased].mean():.3f}, y_t {dy[aliased].mean():.3f}" if aliased.any() else ""
     print(f"aliased steps (observations within {ALIASED}): {aliased.sum()} of {n}{there}")
     axes[-1].set_xlabel("control step t")
-    fig.suptitle(f"Chronos on {args.task}: first principal component over time")
+    fig.suptitle(f"Chronos on {args.task} (seed {args.seed}): first principal component over time")
     fig.tight_layout()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=120)

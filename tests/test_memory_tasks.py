@@ -14,7 +14,7 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
 from lerobot_chronos.sim import aloha_scripted, hidden_goal, memory_envs, memory_tasks, record
 from lerobot_chronos.sim.aloha_tasks import get_task
-from lerobot_chronos.sim.env_configs import ChronosAlohaEnvConfig
+from lerobot_chronos.sim.env_configs import GYM_ID, ChronosAlohaEnvConfig
 from lerobot_chronos.sim.memory_tasks import PUT_BACK, PUT_BACK_PADS, SWAP, SWAP_PADS, home_frames, with_variant
 
 SEED = 0
@@ -209,6 +209,21 @@ def test_gym_env_replays_the_expert_to_success(task, sampled_episodes):
                 break
         assert terminated and info["is_success"] and t < task.episode_length - 1
     env.close()
+
+
+def test_gym_env_variant_option_forces_the_start_layout(put_back_episodes):
+    """``reset(options={"variant": v})`` builds the recorder's scene of ``with_variant(task, v)``; bad input fails."""
+    env = gym.make(memory_envs.ALOHA_GYM_IDS["put_back"])
+    for origin, episode in enumerate(put_back_episodes):
+        observation, _ = env.reset(seed=SEED, options={"variant": origin})
+        np.testing.assert_array_equal(observation["environment_state"], episode.replay.env_states[0])
+    with pytest.raises(ValueError, match="start layouts 0..2, got variant 3"):
+        env.reset(seed=SEED, options={"variant": 3})
+    env.close()
+    precision_env = gym.make(GYM_ID, task="transfer_cube")
+    with pytest.raises(ValueError, match="applies to the memory tasks"):
+        precision_env.reset(seed=SEED, options={"variant": 0})
+    precision_env.close()
 
 
 def test_put_back_records_a_dataset_that_lerobot_loads(tmp_path):

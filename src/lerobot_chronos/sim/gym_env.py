@@ -10,7 +10,9 @@ renames them):
 Without cameras nothing is rendered on ``reset``/``step``; ``render()`` draws the top camera at
 the visualisation size on demand (``lerobot-eval``'s videos). Images, observed or visualised,
 use the same ``CameraRig`` and quality as the recorder. ``reset(seed=s)`` builds the scene of
-seed ``s``, the same one the recorder and gym-aloha build. An episode terminates, with
+seed ``s``, the same one the recorder and gym-aloha build; on a memory task,
+``options={"variant": v}`` forces its start layout ``v`` (``memory_tasks.with_variant``: put-back's pad of
+origin, swap's block layout) and keeps the seed's offsets. An episode terminates, with
 ``info["is_success"]``, when the reward reaches the task's ``max_reward``; the time limit comes
 from ``gym.make(..., max_episode_steps=...)``.
 """
@@ -25,6 +27,7 @@ from gymnasium import spaces
 
 from lerobot_chronos.sim.aloha_scripted import joint_environment, observe
 from lerobot_chronos.sim.aloha_tasks import FPS, get_task
+from lerobot_chronos.sim.memory_tasks import SPECS, with_variant
 from lerobot_chronos.sim.rendering import RENDER_QUALITIES, CameraRig, RenderQuality
 
 VISUALIZATION_CAMERA = "top"
@@ -89,7 +92,16 @@ class ChronosAlohaEnv(gym.Env):
     def reset(self, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         scene_seed = seed if seed is not None else int(self.np_random.integers(2**31 - 1))
-        self._env.task.set_object_poses(self.aloha_task.sample_object_poses(scene_seed))
+        task = self.aloha_task
+        variant = (options or {}).get("variant")
+        if variant is not None:
+            spec = SPECS.get(task.name)
+            if spec is None:
+                raise ValueError(f"options['variant'] applies to the memory tasks {sorted(SPECS)}, not {task.name!r}.")
+            if not 0 <= variant < spec.variants:
+                raise ValueError(f"{task.name} has start layouts 0..{spec.variants - 1}, got variant {variant}.")
+            task = with_variant(task, variant)
+        self._env.task.set_object_poses(task.sample_object_poses(scene_seed))
         self._env.reset()
         return self._observation(), {"is_success": False}
 
