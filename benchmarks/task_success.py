@@ -7,7 +7,11 @@ table of all results.
 
     .venv/bin/python benchmarks/task_success.py --task transfer_cube --policy chronos
     .venv/bin/python benchmarks/task_success.py --task put_back --policy chronos --steps 5000 --resume
+    .venv/bin/python benchmarks/task_success.py --task put_back --policy chronos --steps 5000 --markovian
     .venv/bin/python benchmarks/task_success.py --table
+
+--markovian trains Chronos's ablation without history (ChronosConfig.markovian, eq. markov_policy): the same
+network, data and budget with the SSM reset at every step, a Markovian baseline that executes like Chronos.
 
 --resume continues the pair's training run in --work from its last checkpoint to --steps with lerobot-train's
 own --resume: same data order, weights and optimizer moments as one uninterrupted run, but LeRobot fits the
@@ -79,13 +83,13 @@ def trained_steps(train_dir: Path) -> int:
     return json.loads(state.read_text())["step"]
 
 
-def run_name(policy: str, imle_samples: int | None) -> str:
-    """The pair's name in file names and the table: the policy, or ``chronos-k<K>`` for another IMLE K."""
-    return policy if imle_samples is None else f"{policy}-k{imle_samples}"
+def run_name(policy: str, imle_samples: int | None, markovian: bool) -> str:
+    """The pair's name in file names and the table: the policy, ``-k<K>`` for another IMLE K, ``-markovian``."""
+    return policy + ("" if imle_samples is None else f"-k{imle_samples}") + ("-markovian" if markovian else "")
 
 
 def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, eval_seed: int, work: Path,
-        resume: bool, imle_samples: int | None = None) -> dict:
+        resume: bool, imle_samples: int | None = None, markovian: bool = False) -> dict:
     data = work / f"data_{task}_{episodes}"
     repo_id = f"local/{task}_scripted"
     work.mkdir(parents=True, exist_ok=True)
@@ -97,7 +101,9 @@ def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, e
         flags = {**flags, "max_episode_length": episode_length(task)}
         if imle_samples is not None:
             flags["imle_samples"] = imle_samples
-    name = run_name(policy, imle_samples)
+        if markovian:
+            flags["markovian"] = True
+    name = run_name(policy, imle_samples, markovian)
     train_dir, eval_dir = work / f"train_{task}_{name}", work / f"eval_{task}_{name}_{steps}steps"
     for d in [eval_dir] if resume else [train_dir, eval_dir]:
         if d.exists():
@@ -161,6 +167,7 @@ def main() -> None:
     parser.add_argument("--work", type=Path, default=Path("outputs/bench_aloha"))
     parser.add_argument("--resume", action="store_true", help="continue the pair's earlier run in --work to --steps")
     parser.add_argument("--imle-samples", type=int, help="Chronos only: IMLE candidates K (default: ChronosConfig.imle_samples)")
+    parser.add_argument("--markovian", action="store_true", help="Chronos only: the ablation without history")
     parser.add_argument("--table", action="store_true", help="print the table of committed results and exit")
     args = parser.parse_args()
     if args.table:
@@ -170,8 +177,10 @@ def main() -> None:
         parser.error("--task and --policy are required (or --table)")
     if args.imle_samples is not None and (args.policy != "chronos" or args.imle_samples < 1):
         parser.error("--imle-samples is a positive number of IMLE candidates, for --policy chronos only")
+    if args.markovian and args.policy != "chronos":
+        parser.error("--markovian is Chronos's ablation without history, for --policy chronos only")
     result = run(args.task, args.policy, args.episodes, args.steps, args.eval_episodes, args.eval_seed, args.work,
-                 args.resume, args.imle_samples)
+                 args.resume, args.imle_samples, args.markovian)
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.task}_{result['policy']}_{args.steps}steps.json").write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2))

@@ -105,6 +105,24 @@ def test_step_by_step_deployment_equals_the_parallel_pass(policy_and_dataset):
         torch.testing.assert_close(y_t, y[:, t], rtol=1e-4, atol=1e-4)
 
 
+def test_markovian_ablation_sees_the_present_token_only_and_deploys_as_it_trains(reach_dataset_root):
+    cfg = config_for(reach_dataset_root, markovian=True)
+    policy, dataset = ChronosPolicy(cfg), episode_dataset(reach_dataset_root, cfg)
+    keys = list(policy.config.input_features)
+    obs, _, _ = episodes_from_windows(first_frames_batch(dataset, [0, 4]), keys, 24)
+    x = policy.model.tokenizer(obs).detach().requires_grad_(True)
+    y = policy.model.context(x)
+    (y[:, 8] * torch.randn_like(y[:, 8])).sum().backward()
+    assert x.grad[:, 8].abs().sum() > 0 and x.grad[:, :8].abs().sum() == 0  # eq. markov_policy: no history
+    torch.testing.assert_close(y[:, 8], policy.model.ssm(x[:, 8:9])[:, 0], rtol=1e-5, atol=1e-5)
+    assert (y[:, 8] - policy.model.ssm(x)[:, 8]).abs().max() > 1e-3  # the full-history context differs
+    policy.reset()
+    with torch.no_grad():
+        for t in range(12):
+            x_t, y_t = policy._observe({k: obs[k][:, t] for k in keys})
+            torch.testing.assert_close(y_t, y[:, t], rtol=1e-4, atol=1e-4)
+
+
 def test_select_action_shapes_reset_and_queue(reach_dataset_root):
     policy = ChronosPolicy(config_for(reach_dataset_root, temporal_ensemble_coeff=None, n_action_steps=3)).eval()
     obs = {OBS_STATE: torch.zeros(2, 3), OBS_ENV_STATE: torch.zeros(2, 2)}

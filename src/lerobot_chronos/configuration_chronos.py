@@ -46,6 +46,9 @@ class ChronosConfig(PreTrainedConfig):
         pointnet_dims: widths of the shared per-point MLP eta_pc (eq. point_local_feat).
         ssm_layers, ssm_state_dim, ssm_expand, ssm_conv_width, ssm_head_dim: the Mamba-2 style stack.
         ssm_scan_chunk_size: chunk length of the parallel (SSD) scan used in training.
+        markovian: ablation, the Markovian policy of eq. markov_policy: the SSM starts from the zero state at
+            every step, so y_t depends on x_t alone; the network, losses and deployment are otherwise
+            unchanged. It measures what history buys on a task (README, put-back).
         condition_dim: size of c_t = Gamma(y_t, x_t) (eq. condition_mlp).
         imle_samples: K candidates per condition (eq. imle_samples). K trades mode coverage for memory: with
             K at least the number of modes at an aliased moment, a generator that ignores y_t meets the
@@ -92,6 +95,7 @@ class ChronosConfig(PreTrainedConfig):
     ssm_conv_width: int = 4
     ssm_head_dim: int = 64
     ssm_scan_chunk_size: int = 64
+    markovian: bool = False
 
     # Condition and IMLE prior.
     condition_dim: int = 1024

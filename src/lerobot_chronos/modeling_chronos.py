@@ -137,6 +137,13 @@ class ChronosModel(nn.Module):
         )
         self.field = AccelerationField(action_dim, config.chunk_size, config.token_dim, config.bridge_hidden_dim)
 
+    def context(self, x: Tensor) -> Tensor:
+        """y = S(x) (B, T, d) over the whole episode from the zero state, causal; with ``markovian``, each step's
+        token alone from the zero state (eq. markov_policy)."""
+        if self.config.markovian:
+            return self.ssm(x.reshape(-1, 1, x.shape[-1])).view_as(x)
+        return self.ssm(x)
+
     def refine(self, q0: Tensor, x: Tensor) -> Tensor:
         """B_psi(q_0, x_t): integrate the learned acceleration field from (q_0, v=0) (eq. symplectic_euler)."""
         return integrate_bridge(lambda q, v, s: self.field(q, v, s, x), q0, self.config.bridge_steps)
@@ -148,7 +155,7 @@ class ChronosModel(nn.Module):
         """
         cfg = self.config
         x = self.tokenizer(observations)  # (B, T, d)
-        y = self.ssm(x)  # (B, T, d), causal: padded steps after L do not reach valid outputs
+        y = self.context(x)  # (B, T, d), causal: padded steps after L do not reach valid outputs
         c = self.condition(y, x)  # (B, T, d_c)
         x_v, c_v, q_star = x[valid], c[valid], chunks[valid]  # (n, d), (n, d_c), (n, H, A)
 
@@ -234,7 +241,8 @@ class ChronosPolicy(PreTrainedPolicy):
     # --- Deployment internals --------------------------------------------------------------------------
 
     def _observe(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
-        """x_t = phi(o_t, p_t) and (h_t, y_t) = S.step(h_{t-1}, x_t) for one control step."""
+        """x_t = phi(o_t, p_t) and (h_t, y_t) = S.step(h_{t-1}, x_t) for one control step (h_{t-1} stays the zero
+        state with ``markovian``)."""
         keys = self._input_keys()
         self._check_inputs(batch, keys, leading_dims=1)
         batch_size = batch[keys[0]].shape[0]
@@ -247,7 +255,9 @@ class ChronosPolicy(PreTrainedPolicy):
                 "before starting new episodes."
             )
         x = self.model.tokenizer({k: batch[k][:, None] for k in keys})[:, 0]  # (B, d)
-        y, self._caches = self.model.ssm.step(x, self._caches)  # (B, d)
+        y, caches = self.model.ssm.step(x, self._caches)  # (B, d)
+        if not self.config.markovian:
+            self._caches = caches
         return x, y
 
     def _generate(self, x: Tensor, y: Tensor, noise: Tensor | None) -> Tensor:
