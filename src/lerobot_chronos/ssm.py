@@ -146,6 +146,7 @@ def ssd_scan(
     the state at its end; 3. states carried from chunk to chunk (a loop over l / chunk_size
     chunks); 4. y_off = C_i (decay to i) state entering the chunk. L need not be a multiple of
     chunk_size: the tail is padded with Delta A = 0 and zero input, which leaves the state unchanged.
+    A sequence shorter than chunk_size is one chunk of its own length (no padding to compute).
 
     backend: "auto" uses mamba_ssm's triton kernel when it is installed and x is on CUDA, and this
     PyTorch code otherwise (always on CPU); "torch" and "mamba_ssm" force one.
@@ -159,7 +160,7 @@ def ssd_scan(
 
     b, l, h, p = x.shape
     n = B.shape[-1]
-    k = chunk_size
+    k = min(chunk_size, l)
     pad = (-l) % k
     c = (l + pad) // k
     a = F.pad(dt * A, (0, 0, 0, pad))  # (b, l + pad, h)  log Abar_t; 0 on padding: no decay
