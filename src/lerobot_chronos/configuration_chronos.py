@@ -56,7 +56,7 @@ class ChronosConfig(PreTrainedConfig):
             K=5 26%, at chance, K=1 40%, and 82% after 15000; README). Try 1 when a remembered choice
             stays at chance and the demonstrations are unimodal given the history.
         imle_distance: d(., .) of eq. imle_nearest, mean over the chunk in normalised action space.
-        generator_dim, generator_blocks: width and depth of the FiLM 1D-conv generator G.
+        generator_dim, generator_blocks: width and depth of the FiLM residual MLP generator G (eq. imle_samples).
         bridge_hidden_dim: width of the acceleration field f_psi.
         bridge_sigma_max: sigma_max of the quartic schedule (eq. quartic_sigma).
         bridge_kp, bridge_kd: Kp, Kd of the target acceleration (eq. target_acc).
