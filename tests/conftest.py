@@ -84,6 +84,7 @@ TINY = dict(
     bridge_hidden_dim=16,
     pointnet_dims=(8, 16),
     pretrained_backbone_weights=None,
+    backbone_image_size=(32, 32),
     device="cpu",
 )
 
@@ -92,7 +93,7 @@ def tiny_cli_flags() -> list[str]:
     """The TINY config as lerobot-train flags."""
     flags = []
     for key, value in TINY.items():
-        if key == "pointnet_dims":
+        if isinstance(value, tuple):
             value = "[" + ",".join(map(str, value)) + "]"
         flags.append(f"--policy.{key}={'null' if value is None else value}")
     return flags

@@ -11,11 +11,13 @@ def make_tokenizer(chunk: int = 3) -> StateTokenizer:
     return StateTokenizer(
         vector_dims={"observation.state": 4, "observation.environment_state": 2},
         image_keys=["observation.images.top", "observation.images.wrist"],
+        backbone="resnet18",
         point_cloud_key="observation.point_cloud",
         point_cloud_shape=(20, 6),
         token_dim=24,
         descriptor_dim=16,
         backbone_weights=None,
+        backbone_image_size=(40, 48),
         perception_chunk_size=chunk,
         pointnet_widths=(8, 16),
     )

@@ -40,8 +40,14 @@ class ChronosConfig(PreTrainedConfig):
             chunks that cover the current step (ACT's scheme); None executes the chunk as a queue.
         token_dim: d, the size of the state token x_t and of the SSM (eq. state_token).
         proprio_dim: width of rho_prop and of each modality descriptor g_t (eq. prop_feat).
-        vision_backbone: frozen image encoder E_img (eq. image_features).
-        pretrained_backbone_weights: torchvision weights enum for the ResNet, None for random init.
+        vision_backbone: frozen image encoder E_img (eq. image_features): torchvision's ResNet18 (LeRobot ACT's
+            backbone) or DINOv2 ViT-S/14 through timm (the paper's for ALOHA; extra ``[dinov2]``).
+        pretrained_backbone_weights: ``"DEFAULT"`` for the backbone's pretrained weights (ImageNet for the ResNet,
+            LVD-142M for DINOv2; a torchvision enum name also works for the ResNet), None for a random frozen
+            initialisation. Camera images are normalised by the backbone with ImageNet statistics, not by the
+            dataset's (VISUAL is IDENTITY in ``normalization_mapping``), so the feature cache and deployment agree.
+        backbone_image_size: (h, w) every camera image is resized to inside the policy before the backbone, in the
+            feature cache and at deployment alike; multiples of 14 for DINOv2.
         perception_chunk_size: C, frames per no-grad backbone call (eq. chunk_token_extract).
         pointnet_dims: widths of the shared per-point MLP eta_pc (eq. point_local_feat).
         ssm_layers, ssm_state_dim, ssm_expand, ssm_conv_width, ssm_head_dim: the Mamba-2 style stack.
@@ -73,7 +79,7 @@ class ChronosConfig(PreTrainedConfig):
 
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
-            "VISUAL": NormalizationMode.MEAN_STD,
+            "VISUAL": NormalizationMode.IDENTITY,
             "STATE": NormalizationMode.MEAN_STD,
             "ENV": NormalizationMode.MEAN_STD,
             "ACTION": NormalizationMode.MEAN_STD,
@@ -83,8 +89,9 @@ class ChronosConfig(PreTrainedConfig):
     # State tokens.
     token_dim: int = 1024
     proprio_dim: int = 512
-    vision_backbone: Literal["resnet18"] = "resnet18"
-    pretrained_backbone_weights: str | None = "ResNet18_Weights.IMAGENET1K_V1"
+    vision_backbone: Literal["resnet18", "dinov2_vits14"] = "resnet18"
+    pretrained_backbone_weights: str | None = "DEFAULT"
+    backbone_image_size: tuple[int, int] = (240, 320)
     perception_chunk_size: int = 64
     pointnet_dims: tuple[int, ...] = (64, 128, 256, 512)
 
@@ -167,6 +174,19 @@ class ChronosConfig(PreTrainedConfig):
                 f"ssm_expand * token_dim ({self.ssm_expand * self.token_dim}) must be divisible by "
                 f"ssm_head_dim ({self.ssm_head_dim})."
             )
+        if len(self.backbone_image_size) != 2 or any(not isinstance(d, int) or d < 1 for d in self.backbone_image_size):
+            raise ValueError(f"`backbone_image_size` must be two positive ints (h, w), got {self.backbone_image_size!r}.")
+        if self.vision_backbone == "dinov2_vits14":
+            if any(d % 14 for d in self.backbone_image_size):
+                raise ValueError(
+                    f"DINOv2 ViT-S/14 needs `backbone_image_size` in multiples of 14, got {self.backbone_image_size!r} "
+                    "(e.g. --policy.backbone_image_size='[224,294]')."
+                )
+            if self.pretrained_backbone_weights not in (None, "DEFAULT"):
+                raise ValueError(
+                    "`pretrained_backbone_weights` of dinov2_vits14 is 'DEFAULT' (timm's LVD-142M weights) or null, got "
+                    f"{self.pretrained_backbone_weights!r}."
+                )
         if not self.pointnet_dims or any(d < 1 for d in self.pointnet_dims):
             raise ValueError(f"`pointnet_dims` must be positive widths, got {self.pointnet_dims!r}.")
         if not 0.0 <= self.bridge_sigma_max <= 1.0:
@@ -210,8 +230,8 @@ class ChronosConfig(PreTrainedConfig):
         if len(self.action_feature.shape) != 1:
             raise ValueError(f"`{ACTION}` must be a vector, got shape {self.action_feature.shape}.")
         for key, feature in self.image_features.items():
-            if len(feature.shape) != 3:
-                raise ValueError(f"Image feature `{key}` must have shape (C, H, W), got {feature.shape}.")
+            if len(feature.shape) != 3 or feature.shape[0] != 3:
+                raise ValueError(f"Image feature `{key}` must have shape (C, H, W) with C = 3, got {feature.shape}.")
         pc = self.point_cloud_feature
         if pc is not None and len(pc.shape) != 2:
             raise ValueError(f"`{OBS_POINT_CLOUD}` must have shape (num_points, point_dim), got {pc.shape}.")

@@ -25,6 +25,7 @@ from torch import Tensor, nn
 
 from lerobot_chronos.bridge import AccelerationField, integrate_bridge, noisy_bridge_state, target_acceleration
 from lerobot_chronos.configuration_chronos import OBS_POINT_CLOUD, ChronosConfig
+from lerobot_chronos.feature_cache import FeatureCache
 from lerobot_chronos.imle import ChunkGenerator, nearest_candidate, sample_candidates
 from lerobot_chronos.latent import LatentState, init_latent, latent_ar2_step
 from lerobot_chronos.ssm import SelectiveSSM, SSMCache
@@ -104,9 +105,13 @@ class HistoryCondition(nn.Module):
 
 
 class ChronosModel(nn.Module):
-    """The network of eq. policy_factorization; all tensors are in normalised units."""
+    """The network of eq. policy_factorization; all tensors are in normalised units.
 
-    def __init__(self, config: ChronosConfig):
+    ``backbone_weights``: the frozen image backbone's initial weights (a torchvision/timm name, None for random),
+    which ``ChronosPolicy`` leaves None when a checkpoint or a feature cache supplies them.
+    """
+
+    def __init__(self, config: ChronosConfig, backbone_weights: str | None):
         super().__init__()
         self.config = config
         action_dim = config.action_feature.shape[0]
@@ -118,7 +123,9 @@ class ChronosModel(nn.Module):
             point_cloud_shape=tuple(pc.shape) if pc else None,
             token_dim=config.token_dim,
             descriptor_dim=config.proprio_dim,
-            backbone_weights=config.pretrained_backbone_weights,
+            backbone=config.vision_backbone,
+            backbone_weights=backbone_weights,
+            backbone_image_size=tuple(config.backbone_image_size),
             perception_chunk_size=config.perception_chunk_size,
             pointnet_widths=tuple(config.pointnet_dims),
         )
@@ -148,13 +155,20 @@ class ChronosModel(nn.Module):
         """B_psi(q_0, x_t): integrate the learned acceleration field from (q_0, v=0) (eq. symplectic_euler)."""
         return integrate_bridge(lambda q, v, s: self.field(q, v, s, x), q0, self.config.bridge_steps)
 
-    def loss(self, observations: dict[str, Tensor], chunks: Tensor, valid: Tensor) -> tuple[Tensor, dict]:
+    def loss(
+        self,
+        observations: dict[str, Tensor],
+        chunks: Tensor,
+        valid: Tensor,
+        image_features: dict[str, Tensor] | None = None,
+    ) -> tuple[Tensor, dict]:
         """Eq. total_loss summed over every valid step of every episode (eq. trajectory_loss_sum), averaged.
 
-        observations: key -> (B, T, ...); chunks: (B, T, H, A) expert chunks q*_t; valid: (B, T).
+        observations: key -> (B, T, ...); chunks: (B, T, H, A) expert chunks q*_t; valid: (B, T);
+        image_features: camera key -> cached F_t (B, T, M, d_f) for the cameras not in ``observations``.
         """
         cfg = self.config
-        x = self.tokenizer(observations)  # (B, T, d)
+        x = self.tokenizer(observations, image_features)  # (B, T, d)
         y = self.context(x)  # (B, T, d), causal: padded steps after L do not reach valid outputs
         c = self.condition(y, x)  # (B, T, d_c)
         x_v, c_v, q_star = x[valid], c[valid], chunks[valid]  # (n, d), (n, d_c), (n, H, A)
@@ -184,15 +198,32 @@ class ChronosModel(nn.Module):
 
 
 class ChronosPolicy(PreTrainedPolicy):
-    """LeRobot policy wrapper: whole-episode training, one-token-per-step deployment."""
+    """LeRobot policy wrapper: whole-episode training, one-token-per-step deployment.
+
+    Trained on a feature-cache dataset (feature_cache.py), the policy declares the cached cameras as its VISUAL
+    inputs, takes its frozen backbone from the cache and reads F_t from it; deployed, it encodes raw images.
+    ``backbone_from_checkpoint`` (set by ``from_pretrained``) skips downloading pretrained backbone weights that
+    the checkpoint holds anyway.
+    """
 
     config_class = ChronosConfig
     name = "chronos"
 
-    def __init__(self, config: ChronosConfig, dataset_stats=None, **kwargs):
+    def __init__(
+        self, config: ChronosConfig, dataset_stats=None, dataset_meta=None, backbone_from_checkpoint=False, **kwargs
+    ):
         super().__init__(config)
+        self.feature_cache = FeatureCache.find(dataset_meta)
+        if self.feature_cache is not None:
+            self.feature_cache.check(config, dataset_meta)
+            # A cache dataset has no camera columns: its cameras become inputs here, so the checkpoint's config
+            # asks for raw images at deployment.
+            config.input_features = {**self.feature_cache.camera_features(), **config.input_features}
         config.validate_features()
-        self.model = ChronosModel(config)
+        weights_supplied = backbone_from_checkpoint or self.feature_cache is not None
+        self.model = ChronosModel(config, backbone_weights=None if weights_supplied else config.pretrained_backbone_weights)
+        if self.feature_cache is not None:
+            self.feature_cache.load_backbone(self.model.tokenizer.backbone)
         self.reset()
 
     # --- LeRobot API ---------------------------------------------------------------------------------
@@ -213,11 +244,22 @@ class ChronosPolicy(PreTrainedPolicy):
         )
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
-        keys = self._input_keys()
+        cached = list(self.feature_cache.manifest.cameras) if self.feature_cache is not None else []
+        keys = [k for k in self._input_keys() if k not in cached]
         self._check_inputs(batch, keys, leading_dims=2)
         observations, actions, valid = episodes_from_windows(batch, keys, self.config.max_episode_length)
         chunks = action_chunks(actions, valid, self.config.chunk_size)
-        return self.model.loss(observations, chunks, valid)
+        image_features = {}
+        if cached:
+            if "index" not in batch or "frame_index" not in batch:
+                raise KeyError("Training on a feature cache needs the dataset's `index` and `frame_index` in the batch.")
+            lengths = valid.sum(dim=1)
+            starts = batch["index"] - batch["frame_index"]  # (B,) global index of each episode's first frame
+            image_features = {
+                k: v.to(actions.device)
+                for k, v in self.feature_cache.episode_features(starts.cpu(), lengths.cpu(), valid.shape[1]).items()
+            }
+        return self.model.loss(observations, chunks, valid, image_features)
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
@@ -278,16 +320,36 @@ class ChronosPolicy(PreTrainedPolicy):
         """Clear errors instead of silent wrong answers: missing keys, wrong shapes, NaN/inf."""
         missing = [k for k in keys if k not in batch]
         if missing:
-            raise KeyError(f"Chronos expects the input features {missing}; the batch has {sorted(batch)}.")
+            cameras = [k for k in missing if k in self.config.image_features]
+            hint = (
+                f" The policy was trained with the cameras {cameras}: give their images as (B, 3, H, W) floats in [0, 1]."
+                if cameras
+                else ""
+            )
+            raise KeyError(f"Chronos expects the input features {missing}; the batch has {sorted(batch)}.{hint}")
         for key in keys:
             value, expected = batch[key], tuple(self.config.input_features[key].shape)
-            if value.dim() != leading_dims + len(expected) or tuple(value.shape[leading_dims:]) != expected:
+            if key in self.config.image_features:
+                self._check_images(key, value, leading_dims)
+            elif value.dim() != leading_dims + len(expected) or tuple(value.shape[leading_dims:]) != expected:
                 layout = "(B, T, ...)" if leading_dims == 2 else "(B, ...)"
                 raise ValueError(
                     f"`{key}` has shape {tuple(value.shape)}; expected {layout} with trailing shape {expected}."
                 )
             if value.is_floating_point() and not bool(torch.isfinite(value).all()):
                 raise ValueError(f"`{key}` contains NaN or inf values.")
+
+    @staticmethod
+    def _check_images(key: str, images: Tensor, leading_dims: int) -> None:
+        """Camera images are channel-first floats in [0, 1] of any size (the backbone resizes them)."""
+        layout = "(B, T, 3, H, W)" if leading_dims == 2 else "(B, 3, H, W)"
+        if images.dim() != leading_dims + 3:
+            raise ValueError(f"`{key}` has shape {tuple(images.shape)}; expected {layout}.")
+        if images.shape[leading_dims] != 3:
+            hint = " It looks channel-last (HWC): permute it to CHW." if images.shape[-1] == 3 else ""
+            raise ValueError(f"`{key}` has shape {tuple(images.shape)}; expected {layout} with 3 channels first.{hint}")
+        if not images.is_floating_point():
+            raise ValueError(f"`{key}` is {images.dtype}; expected float images in [0, 1] (e.g. `images.float() / 255`).")
 
     # --- Checkpoints ---------------------------------------------------------------------------------------
 
@@ -313,5 +375,4 @@ class ChronosPolicy(PreTrainedPolicy):
         if config is None:
             hub_kwargs = {k: kwargs[k] for k in _HUB_KWARGS if k in kwargs}
             config = ChronosConfig.from_pretrained(pretrained_name_or_path, **hub_kwargs)
-        config.pretrained_backbone_weights = None
-        return super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
+        return super().from_pretrained(pretrained_name_or_path, config=config, backbone_from_checkpoint=True, **kwargs)

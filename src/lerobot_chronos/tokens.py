@@ -13,6 +13,7 @@ backbone activations are kept for the episode; the adapter, fusion and everythin
 """
 
 import torch
+import torch.nn.functional as F
 import torchvision
 from torch import Tensor, nn
 
@@ -45,20 +46,57 @@ class PointNetEncoder(nn.Module):
         return self.project(local.amax(dim=-2))  # (..., out_dim)  permutation-invariant pool
 
 
-class FrozenResNetBackbone(nn.Module):
-    """E_img of eq. image_features: a frozen torchvision ResNet18 trunk, (n, 3, h, w) -> (n, M, 512).
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+DINOV2_TIMM_NAME = "vit_small_patch14_dinov2.lvd142m"
+BACKBONE_FEATURE_DIMS = {"resnet18": 512, "dinov2_vits14": 384}
+BACKBONE_EXTRA = "lerobot_policy_chronos[dinov2]"
 
-    Kept in eval mode (its BatchNorm statistics never change) and called under no_grad.
+
+def backbone_feature_shape(name: str, image_size: tuple[int, int]) -> tuple[int, int]:
+    """(M, d_f) of eq. image_features for an input of ``image_size`` (h, w): ResNet18 halves each side five
+    times (rounding up), DINOv2 ViT-S/14 has one token per 14x14 patch."""
+    h, w = image_size
+    if name == "resnet18":
+        for _ in range(5):
+            h, w = -(-h // 2), -(-w // 2)
+    elif name == "dinov2_vits14":
+        h, w = h // 14, w // 14
+    else:
+        raise ValueError(f"Unknown vision backbone {name!r}; choose one of {sorted(BACKBONE_FEATURE_DIMS)}.")
+    return h * w, BACKBONE_FEATURE_DIMS[name]
+
+
+class FrozenImageEncoder(nn.Module):
+    """E_img of eq. image_features, frozen: (n, 3, H, W) images in [0, 1] -> F_t (n, M, d_f).
+
+    The encoder owns its whole input pipeline, so the feature cache (feature_cache.py) and deployment on raw
+    camera images compute the same function: resize to ``image_size`` (bilinear, antialiased), ImageNet
+    normalisation, the trunk. Kept in eval mode and called under no_grad.
+
+    Args:
+        name: ``resnet18`` (torchvision, without avgpool and fc) or ``dinov2_vits14`` (timm, patch tokens).
+        weights: pretrained weights (``"DEFAULT"``, or a torchvision enum name for the ResNet), None for random
+            initialisation.
+        image_size: (h, w) the images are resized to before the trunk.
     """
 
-    feature_dim = 512
-
-    def __init__(self, weights: str | None):
+    def __init__(self, name: str, weights: str | None, image_size: tuple[int, int]):
         super().__init__()
-        resnet = torchvision.models.resnet18(weights=weights)
-        self.trunk = nn.Sequential(*list(resnet.children())[:-2])  # drop avgpool and fc
+        self.name = name
+        self.image_size = tuple(image_size)
+        self.feature_shape = backbone_feature_shape(name, self.image_size)
+        try:
+            self.trunk = _build_trunk(name, weights, self.image_size)
+        except OSError as error:  # no network and no cached copy of the weights
+            raise RuntimeError(
+                f"Could not load the pretrained weights {weights!r} of the {name} backbone ({error}). Without network "
+                "access, train with random frozen features: --policy.pretrained_backbone_weights=null."
+            ) from error
         self.trunk.requires_grad_(False)
         self.trunk.eval()
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
 
     def train(self, mode: bool = True):
         super().train(mode)
@@ -67,13 +105,28 @@ class FrozenResNetBackbone(nn.Module):
 
     @torch.no_grad()
     def forward(self, images: Tensor) -> Tensor:
-        fmap = self.trunk(images)  # (n, 512, h', w')
-        return fmap.flatten(2).transpose(1, 2)  # (n, M = h'w', 512)
+        if tuple(images.shape[-2:]) != self.image_size:
+            images = F.interpolate(images, size=self.image_size, mode="bilinear", antialias=True, align_corners=False)
+        images = (images - self.mean) / self.std  # (n, 3, h, w)
+        if self.name == "resnet18":
+            return self.trunk(images).flatten(2).transpose(1, 2)  # (n, 512, h', w') -> (n, M, 512)
+        return self.trunk.forward_features(images)[:, self.trunk.num_prefix_tokens :]  # (n, M, 384) patch tokens
+
+
+def _build_trunk(name: str, weights: str | None, image_size: tuple[int, int]) -> nn.Module:
+    if name == "resnet18":
+        resnet = torchvision.models.resnet18(weights=weights)
+        return nn.Sequential(*list(resnet.children())[:-2])  # drop avgpool and fc
+    try:
+        import timm
+    except ImportError as error:
+        raise ImportError(f"The dinov2_vits14 backbone needs timm: pip install '{BACKBONE_EXTRA}'.") from error
+    return timm.create_model(DINOV2_TIMM_NAME, pretrained=weights is not None, num_classes=0, img_size=image_size)
 
 
 class ImageAdapter(nn.Module):
     """Adapter and rho_img of eq. image_global: per-location projection, then attention pooling over the
-    M spatial tokens, (n, M, d_f) -> (n, out_dim)."""
+    M spatial tokens, (..., M, d_f) -> (..., out_dim)."""
 
     def __init__(self, feature_dim: int, out_dim: int):
         super().__init__()
@@ -82,9 +135,9 @@ class ImageAdapter(nn.Module):
         self.rho = nn.Sequential(nn.Linear(out_dim, out_dim), nn.LayerNorm(out_dim))
 
     def forward(self, features: Tensor) -> Tensor:
-        a = self.adapter(features)  # (n, M, out_dim)
-        weights = torch.softmax(self.score(a), dim=1)  # (n, M, 1)
-        return self.rho((weights * a).sum(dim=1))  # (n, out_dim)
+        a = self.adapter(features.to(self.score.weight.dtype))  # (..., M, out_dim)
+        weights = torch.softmax(self.score(a), dim=-2)  # (..., M, 1)
+        return self.rho((weights * a).sum(dim=-2))  # (..., out_dim)
 
 
 class StateTokenizer(nn.Module):
@@ -94,10 +147,11 @@ class StateTokenizer(nn.Module):
         vector_dims: every vector observation (``observation.state`` = p_t, ``observation.environment_state``,
             and any other 1-d feature of the dataset) -> its size; each gets its own rho (eq. prop_feat).
         image_keys: camera feature names; all go through one frozen backbone, each has its own adapter.
+        backbone: name of the frozen E_img (``FrozenImageEncoder``); backbone_image_size: its input (h, w).
         point_cloud_key, point_cloud_shape: the (N, d_r) point cloud feature, or None.
         token_dim: d.
         descriptor_dim: size of each descriptor g_t.
-        backbone_weights: torchvision weights for the ResNet18 (None: random init).
+        backbone_weights: pretrained weights of the backbone (None: random init).
         perception_chunk_size: C frames per backbone call.
         pointnet_widths: widths of eta_pc.
     """
@@ -111,7 +165,9 @@ class StateTokenizer(nn.Module):
         point_cloud_shape: tuple[int, int] | None,
         token_dim: int,
         descriptor_dim: int,
+        backbone: str,
         backbone_weights: str | None,
+        backbone_image_size: tuple[int, int],
         perception_chunk_size: int,
         pointnet_widths: tuple[int, ...],
     ):
@@ -125,25 +181,29 @@ class StateTokenizer(nn.Module):
         self.point_cloud = (
             PointNetEncoder(point_cloud_shape[1], pointnet_widths, descriptor_dim) if point_cloud_key else None
         )
-        self.backbone = FrozenResNetBackbone(backbone_weights) if self.image_keys else None
-        self.adapters = nn.ModuleDict(
-            {_name(k): ImageAdapter(FrozenResNetBackbone.feature_dim, descriptor_dim) for k in self.image_keys}
+        self.backbone = (
+            FrozenImageEncoder(backbone, backbone_weights, backbone_image_size) if self.image_keys else None
         )
+        feature_dim = BACKBONE_FEATURE_DIMS[backbone]
+        self.adapters = nn.ModuleDict({_name(k): ImageAdapter(feature_dim, descriptor_dim) for k in self.image_keys})
         n_descriptors = len(self.image_keys) + len(self.vector_keys) + (self.point_cloud is not None)
         self.fuse = nn.Linear(n_descriptors * descriptor_dim, token_dim)  # W_x, b_x
         self.norm = nn.LayerNorm(token_dim)
 
-    def _image_descriptor(self, key: str, images: Tensor) -> Tensor:
-        """(B, L, 3, h, w) -> (B, L, descriptor_dim), backbone in no-grad chunks of C frames."""
-        b, l = images.shape[:2]
-        frames = images.flatten(0, 1)  # (B*L, 3, h, w)
-        features = torch.cat(
-            [self.backbone(chunk) for chunk in frames.split(self.perception_chunk_size)]
-        )  # (B*L, M, 512), no graph kept
-        return self.adapters[_name(key)](features).unflatten(0, (b, l))  # (B, L, descriptor_dim)
+    def image_features(self, images: Tensor) -> Tensor:
+        """F_t of eq. image_features for (B, L, 3, H, W) images: (B, L, M, d_f), in no-grad chunks of C frames."""
+        frames = images.flatten(0, 1)  # (B*L, 3, H, W)
+        features = torch.cat([self.backbone(chunk) for chunk in frames.split(self.perception_chunk_size)])
+        return features.unflatten(0, images.shape[:2])  # (B, L, M, d_f), no graph kept
 
-    def forward(self, observations: dict[str, Tensor]) -> Tensor:
-        descriptors = [self._image_descriptor(k, observations[k]) for k in self.image_keys]
+    def forward(self, observations: dict[str, Tensor], image_features: dict[str, Tensor] | None = None) -> Tensor:
+        """observations: key -> (B, L, ...). image_features: camera key -> precomputed F_t (B, L, M, d_f) (the
+        feature cache); a camera without them is encoded from ``observations``."""
+        image_features = image_features or {}
+        descriptors = [
+            self.adapters[_name(k)](image_features[k] if k in image_features else self.image_features(observations[k]))
+            for k in self.image_keys
+        ]  # each (B, L, descriptor_dim)
         if self.point_cloud is not None:
             descriptors.append(self.point_cloud(observations[self.point_cloud_key]))
         descriptors += [self.vectors[_name(k)](observations[k]) for k in self.vector_keys]

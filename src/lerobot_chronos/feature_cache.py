@@ -1,0 +1,253 @@
+"""The frozen image-feature cache: E_img(o_t) computed once per frame, so a training step neither decodes video
+nor runs the backbone.
+
+The image backbone is frozen (eq. image_features), so its output F_t for a recorded frame is a constant.
+``lerobot-chronos-cache-features`` computes it for every frame of a camera dataset and writes a derived copy:
+
+    <output>/                     the dataset without its cameras (LeRobot's ``dataset_tools.remove_feature``)
+    <output>/image_features/
+        manifest.json             backbone, weights, image size, feature shape, cameras, episode lengths
+        backbone.safetensors      the frozen backbone's weights (so a random initialisation is reproduced exactly)
+        <camera key>.safetensors  ``features``: (total_frames, M, d_f) float16; row i is the frame whose index is i
+
+``lerobot-train --dataset.root=<output> --policy.type=chronos`` then trains on the cache: ``ChronosPolicy`` finds
+the manifest through the dataset's metadata, checks it against its config, declares the cached cameras as its
+VISUAL inputs (so the checkpoint deploys on raw camera images, the env's pixels), loads the backbone from
+``backbone.safetensors`` and reads each episode's rows of features in ``forward``.
+
+Deviation from LeRobot's usual place for a derived per-frame feature (a parquet column added with
+``dataset_tools.add_features``): LeRobot returns such columns through Python lists, which for a whole-episode
+window of (M, d_f) arrays takes tens of seconds per sample; a safetensors file is read as one slice per episode.
+"""
+
+import argparse
+import json
+import logging
+import sys
+from dataclasses import asdict, dataclass
+from importlib.metadata import version
+from pathlib import Path
+
+import torch
+from lerobot.configs.types import FeatureType, PolicyFeature
+from safetensors import safe_open
+from safetensors.torch import load_file, save_file
+from torch import Tensor
+
+from lerobot_chronos.staging import staged_directory
+from lerobot_chronos.tokens import BACKBONE_FEATURE_DIMS, FrozenImageEncoder
+
+logger = logging.getLogger(__name__)
+
+CACHE_DIR = "image_features"
+MANIFEST_FILE = "manifest.json"
+BACKBONE_FILE = "backbone.safetensors"
+CACHE_COMMAND = "lerobot-chronos-cache-features"
+
+
+@dataclass(frozen=True)
+class CacheManifest:
+    """What a cache was computed from; a policy trains on it only if its config asks for exactly this."""
+
+    backbone: str
+    pretrained_backbone_weights: str | None
+    backbone_image_size: tuple[int, int]
+    feature_shape: tuple[int, int]  # (M, d_f)
+    cameras: dict[str, tuple[int, int, int]]  # camera key -> (C, H, W) of the recorded images
+    source_repo_id: str
+    total_frames: int
+    episode_lengths: list[int]
+    package_version: str
+
+    @classmethod
+    def read(cls, path: Path) -> "CacheManifest":
+        raw = json.loads(path.read_text())
+        raw["backbone_image_size"] = tuple(raw["backbone_image_size"])
+        raw["feature_shape"] = tuple(raw["feature_shape"])
+        raw["cameras"] = {k: tuple(v) for k, v in raw["cameras"].items()}
+        return cls(**raw)
+
+    def write(self, path: Path) -> None:
+        path.write_text(json.dumps(asdict(self), indent=2) + "\n")
+
+
+class FeatureCache:
+    """Read side of a cache, used by ``ChronosPolicy`` during training."""
+
+    def __init__(self, root: Path):
+        self.root = Path(root)
+        self.manifest = CacheManifest.read(self.root / CACHE_DIR / MANIFEST_FILE)
+
+    @classmethod
+    def find(cls, dataset_meta) -> "FeatureCache | None":
+        """The cache of a dataset (LeRobotDatasetMetadata), or None if the dataset has none."""
+        root = getattr(dataset_meta, "root", None)
+        if root is None or not (Path(root) / CACHE_DIR / MANIFEST_FILE).is_file():
+            return None
+        return cls(root)
+
+    def camera_features(self) -> dict[str, PolicyFeature]:
+        """The cached cameras as the VISUAL input features the policy deploys with."""
+        return {key: PolicyFeature(type=FeatureType.VISUAL, shape=shape) for key, shape in self.manifest.cameras.items()}
+
+    def check(self, config, dataset_meta) -> None:
+        """Refuse a cache made for another backbone, weights, image size or dataset, naming the fix."""
+        m = self.manifest
+        asked = (config.vision_backbone, config.pretrained_backbone_weights, tuple(config.backbone_image_size))
+        built = (m.backbone, m.pretrained_backbone_weights, m.backbone_image_size)
+        if asked != built:
+            raise ValueError(
+                f"The feature cache in {self.root} was built with backbone={m.backbone}, "
+                f"weights={m.pretrained_backbone_weights}, image size={list(m.backbone_image_size)}, but the policy "
+                f"config asks for backbone={asked[0]}, weights={asked[1]}, image size={list(asked[2])}. Train with "
+                f"--policy.vision_backbone={m.backbone} --policy.pretrained_backbone_weights="
+                f"{m.pretrained_backbone_weights or 'null'} --policy.backbone_image_size='{list(m.backbone_image_size)}'"
+                f", or rebuild the cache with {CACHE_COMMAND} and the config's settings."
+            )
+        lengths = [int(n) for n in dataset_meta.episodes["length"]]
+        if dataset_meta.total_frames != m.total_frames or lengths != m.episode_lengths:
+            raise ValueError(
+                f"The feature cache in {self.root} was built for {m.total_frames} frames in {len(m.episode_lengths)} "
+                f"episodes of {m.source_repo_id}, but the dataset there has {dataset_meta.total_frames} frames in "
+                f"{len(lengths)} episodes. Rebuild the cache from the dataset as it is now with {CACHE_COMMAND}."
+            )
+        for key, shape in m.cameras.items():
+            declared = config.input_features.get(key)
+            if declared is not None and (declared.type is not FeatureType.VISUAL or tuple(declared.shape) != shape):
+                raise ValueError(
+                    f"The policy config declares `{key}` as {declared}, but the cache holds {shape} images for it."
+                )
+
+    def load_backbone(self, encoder: FrozenImageEncoder) -> None:
+        """Give the policy's frozen backbone the exact weights that computed the cache."""
+        encoder.trunk.load_state_dict(load_file(self.root / CACHE_DIR / BACKBONE_FILE), strict=True)
+
+    def episode_features(self, episode_starts: Tensor, lengths: Tensor, horizon: int) -> dict[str, Tensor]:
+        """F_t of every step of B episodes: camera key -> (B, horizon, M, d_f) float16, zeros past each length.
+
+        episode_starts: (B,) global index of each episode's first frame; lengths: (B,) its number of frames.
+        """
+        out = {}
+        for key in self.manifest.cameras:
+            features = torch.zeros(len(lengths), horizon, *self.manifest.feature_shape, dtype=torch.float16)
+            with safe_open(self.root / CACHE_DIR / f"{key}.safetensors", framework="pt") as f:
+                rows = f.get_slice("features")
+                for b, (start, length) in enumerate(zip(episode_starts.tolist(), lengths.tolist(), strict=True)):
+                    features[b, :length] = rows[start : start + length]
+            out[key] = features
+        return out
+
+
+def build_feature_cache(
+    repo_id: str,
+    root: Path,
+    output_root: Path,
+    *,
+    output_repo_id: str | None = None,
+    backbone: str = "resnet18",
+    pretrained_backbone_weights: str | None = None,
+    backbone_image_size: tuple[int, int] = (240, 320),
+    seed: int = 0,
+    batch_size: int = 32,
+    num_workers: int = 1,
+    overwrite: bool = False,
+) -> CacheManifest:
+    """Compute E_img for every frame of every camera of a dataset and write the derived copy (module docstring).
+
+    ``output_root`` is written whole or not at all. A random backbone (``pretrained_backbone_weights=None``) is
+    initialised from ``seed``.
+    """
+    from lerobot.datasets.dataset_tools import remove_feature
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    if backbone not in BACKBONE_FEATURE_DIMS:
+        raise ValueError(f"Unknown backbone {backbone!r}; choose one of {sorted(BACKBONE_FEATURE_DIMS)}.")
+    output_root = Path(output_root).expanduser().resolve()
+    source = LeRobotDataset(repo_id, root=root)
+    cameras = list(source.meta.camera_keys)
+    if not cameras:
+        raise ValueError(f"{root} has no camera features (observation.images.*): there is nothing to cache.")
+    if Path(source.root).resolve() == output_root:
+        raise ValueError("The cache is a derived copy of the dataset: choose an --output-root other than --root.")
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        encoder = FrozenImageEncoder(backbone, pretrained_backbone_weights, backbone_image_size)
+
+    total = source.meta.total_frames
+    features = {key: torch.empty(total, *encoder.feature_shape, dtype=torch.float16) for key in cameras}
+    filled = torch.zeros(total, dtype=torch.bool)
+    loader = torch.utils.data.DataLoader(source, batch_size=batch_size, num_workers=num_workers, shuffle=False)
+    for i, batch in enumerate(loader):
+        index = batch["index"]
+        for key in cameras:
+            images = batch[key]  # (n, 3, H, W) float in [0, 1]
+            if images.dim() != 4 or images.shape[1] != 3 or not images.is_floating_point():
+                raise ValueError(f"`{key}` frames must be (3, H, W) float images, got {tuple(images.shape[1:])} {images.dtype}.")
+            features[key][index] = encoder(images).to(torch.float16)
+        filled[index] = True
+        if i % 20 == 0:
+            logger.info("cached %d / %d frames", int(filled.sum()), total)
+    if not bool(filled.all()):
+        raise ValueError(f"The dataset's frame indices are not 0..{total - 1}; cannot map cache rows to frames.")
+
+    manifest = CacheManifest(
+        backbone=backbone,
+        pretrained_backbone_weights=pretrained_backbone_weights,
+        backbone_image_size=tuple(backbone_image_size),
+        feature_shape=encoder.feature_shape,
+        cameras={key: _chw(source.meta.features[key]["shape"]) for key in cameras},
+        source_repo_id=repo_id,
+        total_frames=total,
+        episode_lengths=[int(n) for n in source.meta.episodes["length"]],
+        package_version=version("lerobot_policy_chronos"),
+    )
+    with staged_directory(output_root, overwrite) as staging:
+        remove_feature(source, cameras, output_dir=staging, repo_id=output_repo_id or f"{repo_id}_image_features")
+        cache_dir = staging / CACHE_DIR
+        cache_dir.mkdir()
+        for key in cameras:
+            save_file({"features": features[key]}, cache_dir / f"{key}.safetensors")
+        save_file({k: v.contiguous() for k, v in encoder.trunk.state_dict().items()}, cache_dir / BACKBONE_FILE)
+        manifest.write(cache_dir / MANIFEST_FILE)
+    return manifest
+
+
+def _chw(shape) -> tuple[int, int, int]:
+    """LeRobot stores camera shapes as (H, W, C); policies see (C, H, W)."""
+    h, w, c = shape
+    return (c, h, w)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog=CACHE_COMMAND, description=__doc__.split("\n\n")[0])
+    parser.add_argument("--repo-id", required=True, help="the camera dataset (e.g. local/aloha_transfer_cube_top)")
+    parser.add_argument("--root", type=Path, default=None, help="its local root (default: LeRobot's cache)")
+    parser.add_argument("--output-root", type=Path, required=True, help="where the derived copy is written")
+    parser.add_argument("--output-repo-id", default=None, help="repo id of the copy (default: <repo-id>_image_features)")
+    parser.add_argument("--backbone", default="resnet18", choices=sorted(BACKBONE_FEATURE_DIMS))
+    parser.add_argument(
+        "--pretrained-backbone-weights", default=None,
+        help="'DEFAULT' for the backbone's pretrained weights (needs them downloaded); omit for a random init",
+    )
+    parser.add_argument("--image-size", type=int, nargs=2, default=(240, 320), metavar=("H", "W"))
+    parser.add_argument("--seed", type=int, default=0, help="seed of a random backbone initialisation")
+    parser.add_argument("--batch-size", type=int, default=32)
+    parser.add_argument("--num-workers", type=int, default=1)
+    parser.add_argument("--overwrite", action="store_true", help="replace --output-root once the new copy is complete")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stdout)
+    try:
+        manifest = build_feature_cache(
+            args.repo_id, args.root, args.output_root, output_repo_id=args.output_repo_id, backbone=args.backbone,
+            pretrained_backbone_weights=args.pretrained_backbone_weights, backbone_image_size=tuple(args.image_size),
+            seed=args.seed, batch_size=args.batch_size, num_workers=args.num_workers, overwrite=args.overwrite,
+        )
+    except (FileExistsError, ValueError, RuntimeError) as error:
+        logger.error("%s: %s", CACHE_COMMAND, error)
+        return 1
+    logger.info(
+        "cached %d frames of %s with %s (%s weights, %s) into %s; train with --dataset.root=%s",
+        manifest.total_frames, list(manifest.cameras), manifest.backbone, manifest.pretrained_backbone_weights or "random",
+        "x".join(map(str, manifest.backbone_image_size)), args.output_root, args.output_root,
+    )
+    return 0
