@@ -56,6 +56,7 @@ class CacheManifest:
     cameras: dict[str, tuple[int, int, int]]  # camera key -> (C, H, W) of the recorded images
     source_repo_id: str
     total_frames: int
+    episode_starts: list[int]  # global index of each episode's first frame
     episode_lengths: list[int]
     package_version: str
 
@@ -104,8 +105,8 @@ class FeatureCache:
                 f"{m.pretrained_backbone_weights or 'null'} --policy.backbone_image_size='{list(m.backbone_image_size)}'"
                 f", or rebuild the cache with {CACHE_COMMAND} and the config's settings."
             )
-        lengths = [int(n) for n in dataset_meta.episodes["length"]]
-        if dataset_meta.total_frames != m.total_frames or lengths != m.episode_lengths:
+        starts, lengths = _episode_layout(dataset_meta)
+        if dataset_meta.total_frames != m.total_frames or (starts, lengths) != (m.episode_starts, m.episode_lengths):
             raise ValueError(
                 f"The feature cache in {self.root} was built for {m.total_frames} frames in {len(m.episode_lengths)} "
                 f"episodes of {m.source_repo_id}, but the dataset there has {dataset_meta.total_frames} frames in "
@@ -122,17 +123,17 @@ class FeatureCache:
         """Give the policy's frozen backbone the exact weights that computed the cache."""
         encoder.trunk.load_state_dict(load_file(self.root / CACHE_DIR / BACKBONE_FILE), strict=True)
 
-    def episode_features(self, episode_starts: Tensor, lengths: Tensor, horizon: int) -> dict[str, Tensor]:
-        """F_t of every step of B episodes: camera key -> (B, horizon, M, d_f) float16, zeros past each length.
-
-        episode_starts: (B,) global index of each episode's first frame; lengths: (B,) its number of frames.
-        """
+    def episode_features(self, episode_index: Tensor, horizon: int) -> dict[str, Tensor]:
+        """F_t of every step of B whole episodes: camera key -> (B, horizon, M, d_f) float16, from t = 0, zeros past
+        each episode's end. episode_index: (B,) the episodes' indices in the dataset."""
+        m = self.manifest
         out = {}
-        for key in self.manifest.cameras:
-            features = torch.zeros(len(lengths), horizon, *self.manifest.feature_shape, dtype=torch.float16)
+        for key in m.cameras:
+            features = torch.zeros(len(episode_index), horizon, *m.feature_shape, dtype=torch.float16)
             with safe_open(self.root / CACHE_DIR / f"{key}.safetensors", framework="pt") as f:
                 rows = f.get_slice("features")
-                for b, (start, length) in enumerate(zip(episode_starts.tolist(), lengths.tolist(), strict=True)):
+                for b, episode in enumerate(episode_index.tolist()):
+                    start, length = m.episode_starts[episode], min(m.episode_lengths[episode], horizon)
                     features[b, :length] = rows[start : start + length]
             out[key] = features
         return out
@@ -163,6 +164,8 @@ def build_feature_cache(
     if backbone not in BACKBONE_FEATURE_DIMS:
         raise ValueError(f"Unknown backbone {backbone!r}; choose one of {sorted(BACKBONE_FEATURE_DIMS)}.")
     output_root = Path(output_root).expanduser().resolve()
+    if output_root.exists() and not overwrite:  # checked again when the copy is moved into place
+        raise FileExistsError(f"{output_root} already exists. Choose another --output-root, or pass --overwrite.")
     source = LeRobotDataset(repo_id, root=root)
     cameras = list(source.meta.camera_keys)
     if not cameras:
@@ -198,7 +201,8 @@ def build_feature_cache(
         cameras={key: _chw(source.meta.features[key]["shape"]) for key in cameras},
         source_repo_id=repo_id,
         total_frames=total,
-        episode_lengths=[int(n) for n in source.meta.episodes["length"]],
+        episode_starts=_episode_layout(source.meta)[0],
+        episode_lengths=_episode_layout(source.meta)[1],
         package_version=version("lerobot_policy_chronos"),
     )
     with staged_directory(output_root, overwrite) as staging:
@@ -210,6 +214,11 @@ def build_feature_cache(
         save_file({k: v.contiguous() for k, v in encoder.trunk.state_dict().items()}, cache_dir / BACKBONE_FILE)
         manifest.write(cache_dir / MANIFEST_FILE)
     return manifest
+
+
+def _episode_layout(meta) -> tuple[list[int], list[int]]:
+    """(first global frame index, length) of every episode of a LeRobotDatasetMetadata."""
+    return [int(i) for i in meta.episodes["dataset_from_index"]], [int(n) for n in meta.episodes["length"]]
 
 
 def _chw(shape) -> tuple[int, int, int]:
@@ -243,11 +252,12 @@ def main(argv: list[str] | None = None) -> int:
             seed=args.seed, batch_size=args.batch_size, num_workers=args.num_workers, overwrite=args.overwrite,
         )
     except (FileExistsError, ValueError, RuntimeError) as error:
-        logger.error("%s: %s", CACHE_COMMAND, error)
+        print(f"{CACHE_COMMAND}: {error}", file=sys.stderr)
         return 1
-    logger.info(
-        "cached %d frames of %s with %s (%s weights, %s) into %s; train with --dataset.root=%s",
-        manifest.total_frames, list(manifest.cameras), manifest.backbone, manifest.pretrained_backbone_weights or "random",
-        "x".join(map(str, manifest.backbone_image_size)), args.output_root, args.output_root,
+    size = "x".join(map(str, manifest.backbone_image_size))
+    weights = manifest.pretrained_backbone_weights or "random"
+    print(
+        f"cached {manifest.total_frames} frames of {list(manifest.cameras)} with {manifest.backbone} ({weights} weights, "
+        f"{size}) into {args.output_root}; train with --dataset.root={args.output_root}"
     )
     return 0

@@ -251,13 +251,11 @@ class ChronosPolicy(PreTrainedPolicy):
         chunks = action_chunks(actions, valid, self.config.chunk_size)
         image_features = {}
         if cached:
-            if "index" not in batch or "frame_index" not in batch:
-                raise KeyError("Training on a feature cache needs the dataset's `index` and `frame_index` in the batch.")
-            lengths = valid.sum(dim=1)
-            starts = batch["index"] - batch["frame_index"]  # (B,) global index of each episode's first frame
+            if "episode_index" not in batch:
+                raise KeyError("Training on a feature cache needs the dataset's `episode_index` in the batch.")
+            episodes = batch["episode_index"].reshape(-1).cpu()  # (B,)
             image_features = {
-                k: v.to(actions.device)
-                for k, v in self.feature_cache.episode_features(starts.cpu(), lengths.cpu(), valid.shape[1]).items()
+                k: v.to(actions.device) for k, v in self.feature_cache.episode_features(episodes, valid.shape[1]).items()
             }
         return self.model.loss(observations, chunks, valid, image_features)
 

@@ -1,0 +1,182 @@
+"""The frozen image-feature cache: built once with lerobot-chronos-cache-features, trained on through lerobot-train,
+refused when it does not match, and deployed on raw images with the same tokens and actions."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from lerobot.configs.types import FeatureType
+from lerobot.datasets import LeRobotDataset, LeRobotDatasetMetadata
+from safetensors.torch import load_file
+
+from lerobot_chronos.feature_cache import CACHE_DIR, build_feature_cache, main
+from lerobot_chronos.latent import init_latent, latent_ar2_step
+from lerobot_chronos.modeling_chronos import ChronosPolicy, episodes_from_windows
+from lerobot_chronos.staging import staged_directory
+from tests.conftest import TINY, tiny_cli_flags
+from tests.helpers import config_for, episode_dataset, first_frames_batch
+
+CAMERA = "observation.images.top"
+IMAGE_SIZE = TINY["backbone_image_size"]
+# F_t is stored in float16 (half the disk and memory of float32): its relative rounding is at most 2^-11, and
+# through the adapter, fusion and LayerNorm the tokens then differ from the float32 raw path by less than this.
+TOKEN_ATOL = 2e-2
+
+
+@pytest.fixture(scope="module")
+def cache_root(reach_image_dataset_root, tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("cache") / "reach_features"
+    build_feature_cache("local/reach", reach_image_dataset_root, root, backbone_image_size=IMAGE_SIZE, num_workers=0)
+    return root
+
+
+def cache_policy(cache_root: Path, **overrides) -> tuple[ChronosPolicy, LeRobotDatasetMetadata]:
+    meta = LeRobotDatasetMetadata("local/reach_image_features", root=cache_root)
+    return ChronosPolicy(config_for(cache_root, **overrides), dataset_meta=meta), meta
+
+
+def test_cache_is_a_copy_without_cameras_plus_one_feature_row_per_frame(reach_image_dataset_root, cache_root):
+    source = LeRobotDataset("local/reach", root=reach_image_dataset_root)
+    cached = LeRobotDataset("local/reach_image_features", root=cache_root)
+    assert CAMERA in source.meta.features and CAMERA not in cached.meta.features
+    assert cached.meta.total_frames == source.meta.total_frames == 14
+    assert [int(i) for i in cached.hf_dataset["index"]] == list(range(14))
+    manifest = json.loads((cache_root / CACHE_DIR / "manifest.json").read_text())
+    assert manifest["cameras"] == {CAMERA: [3, 32, 32]} and manifest["episode_lengths"] == [6, 8]
+    features = load_file(cache_root / CACHE_DIR / f"{CAMERA}.safetensors")["features"]
+    assert features.shape == (14, 1, 512) and features.dtype == torch.float16
+    # Row i is E_img of frame i, computed by the backbone stored beside it.
+    policy, _ = cache_policy(cache_root)
+    frames = torch.stack([source[i][CAMERA] for i in (0, 9)])
+    torch.testing.assert_close(features[[0, 9]], policy.model.tokenizer.backbone(frames).half(), rtol=0, atol=0)
+
+
+def test_policy_on_a_cache_declares_the_camera_and_takes_the_backbone_from_it(cache_root):
+    policy, _ = cache_policy(cache_root)
+    feature = policy.config.input_features[CAMERA]
+    assert feature.type is FeatureType.VISUAL and tuple(feature.shape) == (3, 32, 32)
+    stored = load_file(cache_root / CACHE_DIR / "backbone.safetensors")
+    for name, value in policy.model.tokenizer.backbone.trunk.state_dict().items():
+        torch.testing.assert_close(value, stored[name], rtol=0, atol=0, msg=name)
+
+
+def test_cached_and_raw_paths_give_the_same_tokens_and_actions(reach_image_dataset_root, cache_root):
+    """Training reads F_t from the cache; deployment encodes the recorded frames: same x_t (to TOKEN_ATOL), and the
+    same action chunks for the same latent noise."""
+    policy, _ = cache_policy(cache_root)
+    policy.eval()
+    cfg = policy.config
+    raw_batch = first_frames_batch(episode_dataset(reach_image_dataset_root, cfg), [1])
+    keys = list(cfg.input_features)
+    raw, _, valid = episodes_from_windows(raw_batch, keys, cfg.max_episode_length)
+    length = int(valid.sum())
+    cached = policy.feature_cache.episode_features(raw_batch["episode_index"], cfg.max_episode_length)
+    vectors = {k: v for k, v in raw.items() if k != CAMERA}
+    with torch.no_grad():
+        x_cached = policy.model.tokenizer(vectors, cached)[:, :length]
+        x_raw = policy.model.tokenizer(raw)[:, :length]
+        torch.testing.assert_close(x_cached, x_raw, rtol=0, atol=TOKEN_ATOL)
+        assert (x_cached - x_raw).abs().max() > 0  # float16 storage is visible, and bounded
+
+        # Training path on the cache: parallel SSM over the episode, the AR(2) latent drawn as at deployment.
+        y = policy.model.context(x_cached)
+        shape = (1, cfg.chunk_size, cfg.action_feature.shape[0])
+        noise = torch.randn(length, *shape)
+        torch.manual_seed(7)
+        latent = init_latent(shape)
+        expected = []
+        for t in range(length):
+            latent = latent_ar2_step(latent, cfg.latent_alpha, cfg.latent_theta, noise=noise[t])
+            q0 = policy.model.generator(latent.z, policy.model.condition(y[:, t], x_cached[:, t]))
+            expected.append(policy.model.refine(q0, x_cached[:, t]))
+
+    policy.reset()
+    torch.manual_seed(7)
+    for t in range(length):
+        chunk = policy.predict_action_chunk({k: raw[k][:, t] for k in keys}, noise=noise[t])
+        torch.testing.assert_close(chunk, expected[t], rtol=0, atol=5 * TOKEN_ATOL)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"backbone_image_size": (64, 64)}, "was built with backbone=resnet18, weights=None, image size=\\[32, 32\\]"),
+        ({"pretrained_backbone_weights": "DEFAULT"}, "--policy.pretrained_backbone_weights=null"),
+        ({"vision_backbone": "dinov2_vits14", "backbone_image_size": (28, 28)}, "--policy.vision_backbone=resnet18"),
+    ],
+)
+def test_cache_for_another_backbone_or_image_size_is_refused(cache_root, overrides, message):
+    with pytest.raises(ValueError, match=message):
+        cache_policy(cache_root, **overrides)
+
+
+def test_cache_of_another_dataset_is_refused(cache_root, tmp_path):
+    edited = tmp_path / "edited"
+    shutil.copytree(cache_root, edited)
+    manifest_path = edited / CACHE_DIR / "manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    manifest["episode_lengths"] = [8, 6]
+    manifest_path.write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match="built for 14 frames in 2 episodes .* Rebuild the cache"):
+        cache_policy(edited)
+
+
+def test_cli_refuses_existing_output_and_datasets_without_cameras(
+    cache_root, reach_dataset_root, reach_image_dataset_root, tmp_path, capsys
+):
+    before = sorted(p.name for p in cache_root.parent.iterdir())
+    args = ["--repo-id", "local/reach", "--image-size", "32", "32", "--num-workers", "0"]
+    assert main([*args, "--root", str(reach_dataset_root), "--output-root", str(tmp_path / "out")]) == 1
+    assert "has no camera features" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+    assert main([*args, "--root", str(reach_image_dataset_root), "--output-root", str(cache_root)]) == 1
+    assert "already exists" in capsys.readouterr().err
+    assert sorted(p.name for p in cache_root.parent.iterdir()) == before  # no partial folder left behind
+
+
+def test_staged_directory_writes_nothing_on_failure_and_keeps_the_old_copy(tmp_path):
+    root = tmp_path / "out"
+    root.mkdir()
+    (root / "old").write_text("kept")
+    with pytest.raises(RuntimeError, match="boom"), staged_directory(root, overwrite=True) as staging:
+        staging.mkdir()
+        (staging / "new").write_text("half")
+        raise RuntimeError("boom")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"] and (root / "old").read_text() == "kept"
+    with staged_directory(root, overwrite=True) as staging:
+        staging.mkdir()
+        (staging / "new").write_text("whole")
+    assert [p.name for p in root.iterdir()] == ["new"] and sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_lerobot_train_on_the_cache_deploys_on_raw_images(reach_image_dataset_root, cache_root, tmp_path):
+    output_dir = tmp_path / "run"
+    cmd = [
+        str(Path(sys.executable).parent / "lerobot-train"), "--policy.type=chronos",
+        "--dataset.repo_id=local/reach_image_features", f"--dataset.root={cache_root}", "--policy.push_to_hub=false",
+        *tiny_cli_flags(), "--steps=3", "--batch_size=2", "--save_freq=3", "--num_workers=0",
+        f"--output_dir={output_dir}", "--wandb.enable=false",
+    ]
+    result = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "HF_HUB_OFFLINE": "1"}, timeout=300)
+    assert result.returncode == 0, result.stderr[-4000:]
+    checkpoint = output_dir / "checkpoints" / "last" / "pretrained_model"
+    config = json.loads((checkpoint / "config.json").read_text())
+    assert config["input_features"][CAMERA] == {"type": "VISUAL", "shape": [3, 32, 32]}
+    policy = ChronosPolicy.from_pretrained(checkpoint)
+    stored = load_file(cache_root / CACHE_DIR / "backbone.safetensors")
+    torch.testing.assert_close(policy.model.tokenizer.backbone.trunk.state_dict()["0.weight"], stored["0.weight"])
+    frame = LeRobotDataset("local/reach", root=reach_image_dataset_root)[0]
+    observation = {k: frame[k][None] for k in ("observation.state", "observation.environment_state", CAMERA)}
+    assert policy.select_action(observation).shape == (1, 3)
+    with pytest.raises(KeyError, match="trained with the cameras \\['observation.images.top'\\]"):
+        policy.select_action({k: v for k, v in observation.items() if k != CAMERA})
+    hwc = {**observation, CAMERA: observation[CAMERA].permute(0, 2, 3, 1).contiguous()}
+    with pytest.raises(ValueError, match="channel-last \\(HWC\\): permute it to CHW"):
+        policy.select_action(hwc)
+    with pytest.raises(ValueError, match="expected float images in \\[0, 1\\]"):
+        policy.select_action({**observation, CAMERA: (observation[CAMERA] * 255).to(torch.uint8)})
