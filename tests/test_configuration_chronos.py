@@ -36,6 +36,14 @@ def test_paper_defaults():
         ({"ssm_head_dim": 48}, "must be divisible by\nssm_head_dim|divisible by ssm_head_dim \\(48\\)"),
         ({"pointnet_dims": ()}, "`pointnet_dims` must be positive widths"),
         ({"acc_loss_weight": -1.0}, "Loss weights must be non-negative"),
+        ({"backbone_image_size": (240,)}, "`backbone_image_size` must be two positive ints"),
+        ({"backbone_image_size": (0, 320)}, "`backbone_image_size` must be two positive ints"),
+        ({"vision_backbone": "dinov2_vits14"}, "multiples of 14, got \\(240, 320\\)"),
+        (
+            {"vision_backbone": "dinov2_vits14", "backbone_image_size": (224, 294),
+             "pretrained_backbone_weights": "ResNet18_Weights.IMAGENET1K_V1"},
+            "dinov2_vits14 is 'DEFAULT'",
+        ),
     ],
 )
 def test_out_of_range_hyperparameters_are_refused(overrides, message):

@@ -1,9 +1,10 @@
 """State tokens (eq. state_token, pc_token, image_token, chunk_token_extract)."""
 
+import pytest
 import torch
 
 from lerobot_chronos.modeling_chronos import ChronosPolicy
-from lerobot_chronos.tokens import PointNetEncoder, StateTokenizer
+from lerobot_chronos.tokens import FrozenImageEncoder, PointNetEncoder, StateTokenizer, backbone_feature_shape
 from tests.helpers import config_for, episode_dataset, first_frames_batch
 
 
@@ -89,3 +90,28 @@ def test_image_episodes_train_through_the_dataset(reach_image_dataset_root):
     loss.backward()
     assert torch.isfinite(loss)
     assert policy.model.tokenizer.adapters["observation_images_top"].score.weight.grad is not None
+
+
+@pytest.mark.parametrize(("name", "size"), [("resnet18", (37, 45)), ("resnet18", (240, 320)), ("dinov2_vits14", (28, 42))])
+def test_backbone_feature_shape_is_the_trunks(name, size):
+    """(M, d_f) of eq. image_features as the config and the cache compute it, against the trunk itself; the input is
+    resized inside the encoder, so any camera resolution gives the same features shape."""
+    encoder = FrozenImageEncoder(name, None, size)
+    assert encoder.feature_shape == backbone_feature_shape(name, size)
+    for h, w in [size, (50, 60)]:
+        assert encoder(torch.rand(2, 3, h, w)).shape == (2, *encoder.feature_shape)
+
+
+def test_resize_happens_inside_the_encoder():
+    encoder = FrozenImageEncoder("resnet18", None, (64, 64))
+    images = torch.rand(1, 3, 128, 128)
+    resized = torch.nn.functional.interpolate(images, size=(64, 64), mode="bilinear", antialias=True)
+    torch.testing.assert_close(encoder(images), encoder(resized), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("name", ["resnet18", "dinov2_vits14"])
+def test_pretrained_weights_without_network_name_the_flag(name, tmp_path, monkeypatch):
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path))  # no cached torchvision weights
+    monkeypatch.setenv("HF_HUB_CACHE", str(tmp_path))  # no cached timm weights (HF_HUB_OFFLINE is set)
+    with pytest.raises(RuntimeError, match="--policy.pretrained_backbone_weights=null"):
+        FrozenImageEncoder(name, "DEFAULT", (224, 224))
