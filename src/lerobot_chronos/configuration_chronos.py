@@ -1,9 +1,9 @@
 """Configuration of the Chronos policy.
 
-Defaults follow the paper (``shared/paper/chronos-paper.tex``, Method) and, where the paper gives no
-number, the public RMBench release of Chronos (token and SSM sizes, H, sigma_max, Kp, Kd, N, the loss
-weights, the AR(2) latent and the optimiser). Those defaults describe a 0.3B-parameter GPU model; the
-README shows the smaller settings used on a CPU.
+Defaults follow the paper (its Method section, written out in ``docs/method.md``) and, where the paper
+gives no number, the public RMBench release of Chronos (token and SSM sizes, H, sigma_max, Kp, Kd, N,
+the loss weights, the AR(2) latent and the optimiser). Those defaults describe a 0.3B-parameter GPU
+model; the README shows the smaller settings used on a CPU.
 """
 
 from dataclasses import dataclass, field
@@ -32,7 +32,8 @@ class ChronosConfig(PreTrainedConfig):
     Args:
         max_episode_length: T, the longest episode a training sample may hold. Every training sample is
             one whole episode from its first frame: the dataset returns the window ``range(-T, T)``
-            around the sampled frame and the policy keeps its un-padded span (see DESIGN.md).
+            around the sampled frame and the policy keeps its un-padded span (``docs/method.md``,
+            eq. trajectory_loss_sum).
         chunk_size: H, the action chunk length (eq. expert_chunk).
         n_action_steps: actions executed per generated chunk. With temporal ensembling it must be 1 and
             a chunk is generated at every control step.
@@ -48,13 +49,13 @@ class ChronosConfig(PreTrainedConfig):
         ssm_scan_chunk_size: chunk length of the parallel (SSD) scan used in training.
         markovian: ablation, the Markovian policy of eq. markov_policy: the SSM starts from the zero state at
             every step, so y_t depends on x_t alone; the network, losses and deployment are otherwise
-            unchanged. It measures what history buys on a task (README, put-back).
+            unchanged. It measures what history buys on a task (``docs/results.md``).
         condition_dim: size of c_t = Gamma(y_t, x_t) (eq. condition_mlp).
         imle_samples: K candidates per condition (eq. imle_samples). K trades mode coverage for memory: with
             K at least the number of modes at an aliased moment, a generator that ignores y_t meets the
-            nearest-sample objective nearly as well as one that uses it (hidden-goal maze, 2000 steps:
-            K=5 26%, at chance, K=1 40%, and 82% after 15000; README). Try 1 when a remembered choice
-            stays at chance and the demonstrations are unimodal given the history.
+            nearest-sample objective nearly as well as one that uses it. Try 1 when a remembered choice
+            stays at chance and the demonstrations are unimodal given the history (measurements in
+            ``docs/results.md``).
         imle_distance: d(., .) of eq. imle_nearest, mean over the chunk in normalised action space.
         generator_dim, generator_blocks: width and depth of the FiLM residual MLP generator G (eq. imle_samples).
         bridge_hidden_dim: width of the acceleration field f_psi.

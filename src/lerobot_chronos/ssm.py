@@ -5,7 +5,7 @@ A Mamba-2 style selective SSM with one scalar decay per head and one group of B/
 the exact zero-order hold of eq. ssm_discretization_revised. Two ways to run the same recurrence:
 
 - ``forward``: the whole sequence at once, as chunked matmuls (the SSD form, ``ssd_scan``). On CPU
-  this is several times faster than a token loop (see DESIGN.md, "Scan on CPU").
+  this is several times faster than a token loop (measured in ``docs/results.md``).
 - ``step``: one token, O(1) in the history length, with an ``SSMCache`` passed in and returned.
   Its body ``_recurrence_step`` is also the body of ``sequential_scan``, the slow reference oracle.
 
