@@ -8,7 +8,8 @@ import argparse
 
 from lerobot_chronos.sim.aloha_scripted import joint_environment, mocap_environment, scripted_episode
 from lerobot_chronos.sim.aloha_tasks import TASKS, get_task
-from lerobot_chronos.sim.hidden_goal import HiddenGoalMazeEnv, expert_episode
+from lerobot_chronos.sim.hidden_goal_maze.env import HiddenGoalMazeEnv
+from lerobot_chronos.sim.hidden_goal_maze.expert import expert_episode
 
 
 def main() -> None:

@@ -25,8 +25,8 @@ from lerobot.envs.utils import preprocess_observation
 from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
 from lerobot_chronos.sim.env_configs import GYM_ID
-from lerobot_chronos.sim.hidden_goal import GOAL_NAMES
-from lerobot_chronos.sim.memory_envs import MAZE_GYM_ID
+from lerobot_chronos.sim.env_configs import HIDDEN_GOAL_MAZE_GYM_ID as MAZE_GYM_ID
+from lerobot_chronos.sim.hidden_goal_maze.env import GOAL_NAMES
 from lerobot_chronos.sim.memory_tasks import (
     PUT_BACK,
     PUT_BACK_PADS,

@@ -46,7 +46,7 @@ from lerobot_chronos.pipeline import (
     success_rate,
     train_command,
 )
-from lerobot_chronos.sim.memory_envs import CHANCE_LEVELS
+from lerobot_chronos.sim.env_configs import CHANCE_LEVELS
 
 RESULTS = Path(__file__).parent / "results"
 ENV_NORMALIZATION = '{"VISUAL": "MEAN_STD", "STATE": "MEAN_STD", "ENV": "MEAN_STD", "ACTION": "MEAN_STD"}'

@@ -3,18 +3,28 @@
 For each task, two moments from different histories have observations that match to tolerance
 while the expert's next actions differ (the paper's observation aliasing), and the expert
 succeeds. Success rates over many seeds are measured outside the tests (stated in the docstrings
-of ``memory_tasks`` and ``hidden_goal``); here one or two seeds per task keep the file at seconds.
+of ``memory_tasks`` and ``hidden_goal_maze``); here one or two seeds per task keep the file at seconds.
 """
 
+import importlib.util
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import draccus
 import gymnasium as gym
 import numpy as np
 import pytest
 from lerobot.datasets import LeRobotDataset
+from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
-from lerobot_chronos.sim import aloha_scripted, hidden_goal, memory_envs, memory_tasks, record
-from lerobot_chronos.sim.aloha_tasks import get_task
-from lerobot_chronos.sim.env_configs import GYM_ID, ChronosAlohaEnvConfig
+from lerobot_chronos.sim import aloha_scripted, env_configs, memory_tasks, record
+from lerobot_chronos.sim.aloha_tasks import TASKS, get_task
+from lerobot_chronos.sim.env_configs import GYM_ID, ChronosAlohaEnvConfig, ChronosMazeEnvConfig, HiddenGoalMazeEnvConfig
+from lerobot_chronos.sim.hidden_goal_maze import env as hidden_goal_maze
+from lerobot_chronos.sim.hidden_goal_maze import record as hidden_goal_maze_record
+from lerobot_chronos.sim.hidden_goal_maze.expert import expert_episode
 from lerobot_chronos.sim.memory_tasks import PUT_BACK, PUT_BACK_PADS, SWAP, SWAP_PADS, home_frames, with_variant
 
 SEED = 0
@@ -47,11 +57,12 @@ def swap_episodes():
 
 def test_tasks_are_registered_with_the_recorder_and_env_config():
     assert get_task("put_back") is PUT_BACK and get_task("swap") is SWAP
+    assert list(TASKS) == ["transfer_cube", "insertion", "put_back", "swap"]
     assert "put_back" in record.build_parser().parse_args(["--task", "put_back", "--root", "x"]).task
     for task, dim in ((PUT_BACK, 7), (SWAP, 14)):
         cfg = ChronosAlohaEnvConfig(task=task.name)
         assert cfg.features["environment_state"].shape == (dim,)
-        assert memory_envs.ALOHA_GYM_IDS[task.name] in gym.registry
+        assert env_configs.ALOHA_GYM_IDS[task.name] in gym.registry
     assert PUT_BACK.episode_length <= 400 and SWAP.episode_length <= 400
 
 
@@ -195,10 +206,35 @@ def test_blocks_land_where_planned(put_back_episodes, swap_episodes):
                 assert abs(memory_tasks.yaw(pose[3:])) < np.deg2rad(1.0), (name, move)
 
 
+def _calibration_script():
+    path = Path(__file__).parents[1] / "scripts" / "calibrate_memory_tasks.py"
+    spec = importlib.util.spec_from_file_location("calibrate_memory_tasks", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_calibration_measures_what_the_corrections_compensate():
+    """scripts/calibrate_memory_tasks.py: with CORRECTIONS the replay grasps centred and lands as planned
+    (its fixed point); without them blocks land a centimetre or more from the plan."""
+    calibration = _calibration_script()
+    calibrated = calibration.replay_errors(PUT_BACK, [SEED])
+    assert set(calibrated.pick) == set(PUT_BACK_PADS) and len(calibrated.place) == 6
+    assert max(np.abs(error[:, 1]).max() for error in calibrated.pick.values()) < 0.004
+    for error in calibrated.place.values():
+        assert np.abs(error[:, :2]).max() < 0.004 and np.abs(error[:, 2]).max() < np.deg2rad(0.5)
+    zero = memory_tasks.Corrections(
+        pick={pad: np.zeros(2) for pad in memory_tasks.CORRECTIONS.pick},
+        place={move: np.zeros(3) for move in memory_tasks.CORRECTIONS.place},
+    )
+    uncorrected = calibration.replay_errors(calibration.with_corrections(PUT_BACK, zero), [SEED])
+    assert max(np.abs(error[:, :2]).max() for error in uncorrected.place.values()) > 0.01
+
+
 @pytest.mark.parametrize("task", [PUT_BACK, SWAP], ids=lambda task: task.name)
 def test_gym_env_replays_the_expert_to_success(task, sampled_episodes):
     """The env lerobot-eval steps (reward with episode memory, built at each reset) counts the success."""
-    env = gym.make(memory_envs.ALOHA_GYM_IDS[task.name])
+    env = gym.make(env_configs.ALOHA_GYM_IDS[task.name])
     episode = sampled_episodes[task.name]
     for _ in range(2):  # twice: the reward's memory must start afresh at every reset
         observation, _ = env.reset(seed=1)
@@ -213,7 +249,7 @@ def test_gym_env_replays_the_expert_to_success(task, sampled_episodes):
 
 def test_gym_env_variant_option_forces_the_start_layout(put_back_episodes):
     """``reset(options={"variant": v})`` builds the recorder's scene of ``with_variant(task, v)``; bad input fails."""
-    env = gym.make(memory_envs.ALOHA_GYM_IDS["put_back"])
+    env = gym.make(env_configs.ALOHA_GYM_IDS["put_back"])
     for origin, episode in enumerate(put_back_episodes):
         observation, _ = env.reset(seed=SEED, options={"variant": origin})
         np.testing.assert_array_equal(observation["environment_state"], episode.replay.env_states[0])
@@ -238,20 +274,20 @@ def test_put_back_records_a_dataset_that_lerobot_loads(tmp_path):
 
 
 # ---------------------------------------------------------------------------------------------
-# Hidden-goal PointMaze.
+# The hidden-goal maze.
 
 
 @pytest.fixture(scope="module")
 def maze_env():
-    env = hidden_goal.HiddenGoalMazeEnv()
+    env = hidden_goal_maze.HiddenGoalMazeEnv()
     yield env
     env.close()
 
 
 def test_hidden_goal_is_memory_dependent_and_the_expert_succeeds(maze_env):
     """Same seed, goals left and right: identical observations once the goal is hidden, until the junction."""
-    left = hidden_goal.expert_episode(SEED, maze_env, goal=0)
-    right = hidden_goal.expert_episode(SEED, maze_env, goal=2)
+    left = expert_episode(SEED, maze_env, goal=0)
+    right = expert_episode(SEED, maze_env, goal=2)
     assert left.success and right.success
     visible = maze_env.goal_visible_steps
     assert (left.env_states[:visible, 2] == 1).all() and not left.env_states[visible:].any()
@@ -263,11 +299,11 @@ def test_hidden_goal_is_memory_dependent_and_the_expert_succeeds(maze_env):
     np.testing.assert_array_equal(left.env_states[visible : switch + 1], right.env_states[visible : switch + 1])
     gap = np.abs(left.actions[switch : switch + 20] - right.actions[switch : switch + 20]).max()
     assert gap > 0.5
-    assert len(left.actions) <= hidden_goal.EPISODE_LENGTH
+    assert len(left.actions) <= hidden_goal_maze.EPISODE_LENGTH
 
 
 def test_hidden_goal_wrong_arm_ends_the_episode(maze_env):
-    episode = hidden_goal.expert_episode(SEED, maze_env, goal=0)  # the expert turns left ...
+    episode = expert_episode(SEED, maze_env, goal=0)  # the expert turns left ...
     maze_env.reset(seed=SEED, options={"goal": 2})  # ... but the goal is on the right
     for t, action in enumerate(episode.actions):  # noqa: B007  (t is checked below)
         _, _, terminated, _, info = maze_env.step(action)
@@ -277,19 +313,19 @@ def test_hidden_goal_wrong_arm_ends_the_episode(maze_env):
 
 
 def test_maze_env_config_and_gym_id():
-    cfg = memory_envs.ChronosMazeEnvConfig()
+    cfg = HiddenGoalMazeEnvConfig()
     assert cfg.features["environment_state"].shape == (3,) and cfg.features["agent_pos"].shape == (4,)
     env = gym.make(cfg.gym_id, **cfg.gym_kwargs)
     observation, _ = env.reset(seed=3)
     assert observation["agent_pos"].shape == (4,) and observation["environment_state"][2] == 1.0
-    assert env.unwrapped.goal_arm == hidden_goal.goal_index(3)
+    assert env.unwrapped.goal_arm == hidden_goal_maze.goal_index(3)
     env.close()
     with pytest.raises(ValueError, match="cameras"):
-        memory_envs.ChronosMazeEnvConfig(cameras=["front"])
+        HiddenGoalMazeEnvConfig(cameras=["front"])
 
 
 def test_maze_images_hide_the_goal_marker():
-    env = hidden_goal.HiddenGoalMazeEnv(cameras=["top"], observation_height=64, observation_width=64)
+    env = hidden_goal_maze.HiddenGoalMazeEnv(cameras=["top"], observation_height=64, observation_width=64)
     observation, _ = env.reset(seed=SEED)
     shown = observation["pixels"]["top"]
     assert shown.shape == (64, 64, 3) and shown.dtype == np.uint8
@@ -302,9 +338,38 @@ def test_maze_images_hide_the_goal_marker():
 
 
 def test_maze_records_a_dataset_that_lerobot_loads(tmp_path):
-    summary = hidden_goal.record_dataset(tmp_path / "maze", num_episodes=2, start_seed=SEED, progress=False)
+    summary = hidden_goal_maze_record.record_dataset(tmp_path / "maze", num_episodes=2, start_seed=SEED, progress=False)
     ds = LeRobotDataset(summary.repo_id, root=tmp_path / "maze")
-    assert ds.num_episodes == 2 and ds.fps == hidden_goal.FPS and len(ds) == summary.num_frames
+    assert ds.num_episodes == 2 and ds.fps == hidden_goal_maze.FPS and len(ds) == summary.num_frames
     assert tuple(ds.meta.features[OBS_STATE]["shape"]) == (4,) and tuple(ds.meta.features[ACTION]["shape"]) == (2,)
     first = ds[0]
-    assert first[OBS_ENV_STATE][2] == 1.0 and ds[hidden_goal.GOAL_VISIBLE_STEPS][OBS_ENV_STATE].abs().sum() == 0
+    assert first[OBS_ENV_STATE][2] == 1.0 and ds[hidden_goal_maze.GOAL_VISIBLE_STEPS][OBS_ENV_STATE].abs().sum() == 0
+
+
+@dataclass
+class _Cli:
+    env: EnvConfig
+
+
+def test_maze_env_type_and_its_deprecated_name():
+    """--env.type=hidden_goal_maze; the former --env.type=chronos_maze warns and builds the same env."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        cfg = draccus.parse(_Cli, args=["--env.type=hidden_goal_maze"]).env
+    assert type(cfg) is HiddenGoalMazeEnvConfig and cfg.type == cfg.task == "hidden_goal_maze"
+    with pytest.warns(FutureWarning, match="use --env.type=hidden_goal_maze"):
+        old = draccus.parse(_Cli, args=["--env.type=chronos_maze", "--env.cameras=[top]"]).env
+    assert isinstance(old, HiddenGoalMazeEnvConfig) and type(old) is ChronosMazeEnvConfig
+    assert old.gym_id == cfg.gym_id == env_configs.HIDDEN_GOAL_MAZE_GYM_ID
+    assert old.features.keys() == cfg.features.keys() | {"pixels/top"}
+
+
+def test_maze_recorder_cli_and_its_deprecated_name(tmp_path, capsys):
+    argv = ["--num-episodes", "1", "--start-seed", str(SEED), "--no-progress"]
+    assert hidden_goal_maze_record.main([*argv, "--root", str(tmp_path / "new")]) == 0
+    assert "Recorded 1 hidden_goal_maze episodes" in capsys.readouterr().out
+    with pytest.warns(FutureWarning, match="use lerobot-chronos-record-hidden-goal-maze"):
+        assert hidden_goal_maze_record.deprecated_main([*argv, "--root", str(tmp_path / "old")]) == 0
+    new = LeRobotDataset(hidden_goal_maze_record.DEFAULT_REPO_ID, root=tmp_path / "new")
+    old = LeRobotDataset(hidden_goal_maze_record.DEFAULT_REPO_ID, root=tmp_path / "old")
+    np.testing.assert_array_equal(np.stack(new.hf_dataset[ACTION]), np.stack(old.hf_dataset[ACTION]))

@@ -11,7 +11,7 @@ from lerobot.envs.configs import EnvConfig
 
 from lerobot_chronos.pipeline import MAZE_TASK, episode_length, eval_command, record_command
 from lerobot_chronos.sim.env_configs import ChronosAlohaEnvConfig
-from lerobot_chronos.sim.memory_envs import ChronosMazeEnvConfig
+from lerobot_chronos.sim.env_configs import ChronosMazeEnvConfig
 
 
 @dataclass

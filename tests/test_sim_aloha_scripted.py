@@ -5,7 +5,9 @@ import pytest
 from gym_aloha.tasks.sim import InsertionTask, TransferCubeTask
 
 from lerobot_chronos.sim import aloha_scripted as sim
-from lerobot_chronos.sim.aloha_tasks import INSERTION, TRANSFER_CUBE, Waypoint, get_task, quat_about_axis
+from lerobot_chronos.sim.act_tasks import INSERTION, TRANSFER_CUBE
+from lerobot_chronos.sim.aloha_tasks import get_task
+from lerobot_chronos.sim.task_types import Waypoint, quat_about_axis
 
 
 def _wp(t, xyz, quat, gripper):

@@ -1,5 +1,6 @@
 """--env.type=chronos_aloha: registration, LeRobot's make_env, parity with recorded datasets."""
 
+import re
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -14,7 +15,7 @@ from lerobot.envs.utils import env_to_policy_features, preprocess_observation
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
 from lerobot_chronos.sim import aloha_scripted, record
-from lerobot_chronos.sim.aloha_tasks import INSERTION, TRANSFER_CUBE
+from lerobot_chronos.sim.act_tasks import INSERTION, TRANSFER_CUBE
 from lerobot_chronos.sim.env_configs import ChronosAlohaEnvConfig
 from lerobot_chronos.sim.rendering import CameraRig
 
@@ -35,14 +36,18 @@ def dataset(tmp_path_factory):
     return LeRobotDataset(summary.repo_id, root=root)
 
 
-def _run(code: str) -> None:
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+SIMULATORS = ("gym_aloha", "dm_control", "mujoco", "gymnasium_robotics")
+
+
+def _run(code: str, *flags: str) -> subprocess.CompletedProcess:
+    result = subprocess.run([sys.executable, *flags, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr[-2000:]
+    return result
 
 
 def test_lerobot_plugin_discovery_registers_the_env_without_loading_a_simulator():
     """What every LeRobot CLI does: the lerobot_policy_chronos shim imports lerobot_chronos, which must
-    import lerobot_chronos.sim.env_configs; MuJoCo is loaded only when an env is built."""
+    import lerobot_chronos.sim.env_configs; the simulators are loaded only when an env is built."""
     _run(
         "import sys, gymnasium as gym\n"
         "from lerobot.utils.import_utils import register_third_party_plugins\n"
@@ -50,10 +55,21 @@ def test_lerobot_plugin_discovery_registers_the_env_without_loading_a_simulator(
         "register_third_party_plugins()\n"
         "assert 'chronos_aloha' in EnvConfig.get_known_choices(), "
         "'lerobot_chronos/__init__.py must import lerobot_chronos.sim.env_configs'\n"
-        "assert 'aloha' in EnvConfig.get_known_choices()\n"
+        "assert {'aloha', 'hidden_goal_maze', 'chronos_maze'} <= EnvConfig.get_known_choices().keys()\n"
         "assert 'lerobot_chronos/Aloha-v0' in gym.registry\n"
-        "assert 'mujoco' not in sys.modules and 'dm_control' not in sys.modules, 'a simulator was loaded'\n"
+        "assert {'lerobot_chronos/AlohaPutBack-v0', 'lerobot_chronos/AlohaSwap-v0', "
+        "'lerobot_chronos/HiddenGoalMaze-v0'} <= gym.registry.keys()\n"
+        f"loaded = [m for m in sys.modules if m.split('.')[0] in {SIMULATORS}]\n"
+        "assert not loaded, f'a simulator was loaded: {loaded}'\n"
     )
+
+
+def test_importing_the_policy_imports_no_simulator():
+    """``python -X importtime -c 'import lerobot_chronos'`` lists every module imported; no simulator among them."""
+    log = _run("import lerobot_chronos", "-X", "importtime").stderr
+    imported = re.findall(r"^import time:\s+\d+ \|\s+\d+ \|\s+(\S+)$", log, flags=re.MULTILINE)
+    assert "lerobot_chronos.configuration_chronos" in imported and "lerobot_chronos.sim.env_configs" in imported
+    assert not [name for name in imported if name.split(".")[0] in SIMULATORS]
 
 
 def test_cli_parsing_and_validation():

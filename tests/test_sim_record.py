@@ -4,16 +4,36 @@ import dataclasses
 import json
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
+import torch
 from lerobot.datasets import LeRobotDataset
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
-import pyarrow.parquet as pq
 
 from lerobot_chronos.sim import aloha_scripted, dataset_writer, record
-from lerobot_chronos.sim.aloha_tasks import MOTOR_NAMES, TRANSFER_CUBE, stateless
+from lerobot_chronos.sim.act_tasks import TRANSFER_CUBE
 from lerobot_chronos.sim.rendering import CameraRig
+from lerobot_chronos.sim.task_types import FPS, MOTOR_NAMES, stateless
 
 T = TRANSFER_CUBE.episode_length
+TOP = "observation.images.top"
+# LeRobot's hub datasets lerobot/aloha_sim_{transfer_cube,insertion}_{human,scripted}: (dtype, shape) of every
+# observation and action feature (no observation.environment_state), at 50 fps.
+HUB_LAYOUT = {TOP: ("video", (480, 640, 3)), OBS_STATE: ("float32", (14,)), ACTION: ("float32", (14,))}
+HUB_FPS = 50
+
+
+def _short_task(name: str):
+    """Transfer cube cut to 6 steps that always succeeds: cheap to record; the images are what is checked."""
+    return dataclasses.replace(TRANSFER_CUBE, name=name, episode_length=6, make_reward=stateless(lambda physics: 4.0))
+
+
+def _layout(features: dict) -> dict:
+    return {
+        key: (feature["dtype"], tuple(feature["shape"]))
+        for key, feature in features.items()
+        if key.startswith("observation") or key == ACTION
+    }
 
 
 @pytest.fixture(scope="module")
@@ -91,14 +111,11 @@ def test_failed_replays_are_skipped_and_exhaustion_raises(tmp_path):
 
 
 def test_images_are_pngs_matching_the_render(tmp_path):
-    # A short task that always succeeds keeps this test cheap; the images are what is checked.
-    short = dataclasses.replace(
-        TRANSFER_CUBE, name="short", episode_length=6, make_reward=stateless(lambda physics: 4.0)
-    )
+    short = _short_task("short")
     kwargs = dict(num_episodes=1, cameras=["top"], image_height=48, image_width=64, progress=False)
     summary = record.record_dataset(short, tmp_path / "img", **kwargs)
     ds = LeRobotDataset(summary.repo_id, root=tmp_path / "img")
-    key = "observation.images.top"
+    key = TOP
     assert ds.meta.features[key]["dtype"] == "image" and ds.meta.camera_keys == [key]
     parquet = pq.read_table(tmp_path / "img" / "data" / "chunk-000" / "file-000.parquet")
     assert parquet.column(key)[0].as_py()["bytes"].startswith(b"\x89PNG")
@@ -113,6 +130,51 @@ def test_images_are_pngs_matching_the_render(tmp_path):
     sidecar = json.loads((tmp_path / "img" / dataset_writer.SIDECAR).read_text())
     assert sidecar["render_quality"] == "fast" and sidecar["cameras"] == ["top"]
     assert not (tmp_path / "img" / "images").exists()
+
+
+def test_video_features_mirror_the_hub_datasets():
+    """--cameras top --video --no-environment-state at the default size: the hub datasets' features."""
+    features = record.dataset_features(TRANSFER_CUBE, ["top"], environment_state=False, video=True)
+    assert _layout(features) == HUB_LAYOUT and FPS == HUB_FPS
+    assert features[OBS_STATE]["names"] == features[ACTION]["names"] == MOTOR_NAMES
+
+
+def test_video_recording_reads_back_through_lerobot_dataset(tmp_path):
+    """Two short episodes, cameras as AV1 video by LeRobot's encoder; LeRobotDataset decodes the renders."""
+    short = _short_task("short_video")
+    kwargs = dict(cameras=["top"], image_height=96, image_width=128, environment_state=False, video=True)
+    summary = record.record_dataset(short, tmp_path / "vid", num_episodes=2, progress=False, **kwargs)
+    ds = LeRobotDataset(summary.repo_id, root=tmp_path / "vid")
+    assert ds.fps == HUB_FPS and ds.num_episodes == 2 and len(ds) == 12 and summary.seeds == [0, 1]
+    assert _layout(ds.meta.features) == {**HUB_LAYOUT, TOP: ("video", (96, 128, 3))}
+    assert ds.meta.video_keys == [TOP] and ds.meta.features[TOP]["info"]["video.codec"] == "av1"
+    assert len(list((tmp_path / "vid" / "videos" / TOP).rglob("*.mp4"))) == 1
+    assert not (tmp_path / "vid" / "images").exists()
+    decoded = [ds[1][TOP], ds[7][TOP]]  # frame 1 of episode 0 (seed 0) and of episode 1 (seed 1)
+    for frame in decoded:
+        assert frame.shape == (3, 96, 128) and frame.dtype == torch.float32
+        assert 0.0 <= frame.min() and frame.max() <= 1.0
+    # Lossy (crf 30), but each decoded frame is the render of its own replay's configuration: close to it
+    # everywhere, and where the two scenes differ (the cube) far closer to it than to the other scene's.
+    physics = aloha_scripted.load_physics(short.joint_scene, short.asset_dirs)
+    rig = CameraRig(physics, ["top"], 96, 128, "fast")
+    rendered = []
+    for seed in (0, 1):
+        aloha_scripted.set_configuration(physics, aloha_scripted.scripted_episode(short, seed).replay.qpos[1])
+        rendered.append(torch.from_numpy(rig.render()["top"].copy()).permute(2, 0, 1).float() / 255)
+    scenes_differ = (rendered[0] - rendered[1]).abs().amax(dim=0) > 0.2
+    assert scenes_differ.sum() >= 10
+    for own, frame in enumerate(decoded):
+        error = [(frame - image).abs().amax(dim=0) for image in rendered]
+        assert error[own].mean() < 0.01
+        assert error[own][scenes_differ].mean() < 0.5 * error[1 - own][scenes_differ].mean()
+
+
+def test_video_needs_a_camera(tmp_path, capsys):
+    argv = ["--video", "--num-episodes", "1", "--root", str(tmp_path / "ds"), "--no-progress"]
+    assert record.main(argv) == 1
+    assert "give cameras" in capsys.readouterr().out
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_cli_records_and_refuses(tmp_path, capsys):

@@ -1,8 +1,8 @@
-"""Chronos as a LeRobot plugin: importing this package registers ``--policy.type=chronos``,
-``--env.type=chronos_aloha`` and ``--env.type=chronos_maze`` (the env config modules load no simulator)."""
+"""Chronos as a LeRobot plugin: importing this package registers ``--policy.type=chronos``, and
+``--env.type=chronos_aloha`` and ``--env.type=hidden_goal_maze`` with their gym ids. It loads no
+simulator: MuJoCo, dm_control, gym-aloha and gymnasium-robotics are imported when an env is built."""
 
-import lerobot_chronos.sim.env_configs  # noqa: F401  registers the env configs for lerobot-eval
-import lerobot_chronos.sim.memory_envs  # noqa: F401  the memory tasks' gym ids and --env.type=chronos_maze
+import lerobot_chronos.sim.env_configs  # noqa: F401  registers the env configs and gym ids for lerobot-eval
 from lerobot_chronos.configuration_chronos import ChronosConfig
 
 __all__ = ["ChronosConfig"]

@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from lerobot_chronos.sim import hidden_goal
+from lerobot_chronos.sim.hidden_goal_maze import env as hidden_goal
 from lerobot_chronos.sim.aloha_tasks import get_task
 
 BIN = Path(sys.executable).parent

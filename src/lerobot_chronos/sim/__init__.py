@@ -1,10 +1,18 @@
-"""Simulation side of lerobot-chronos: scripted ALOHA demonstrations, their recorder, and eval envs.
+"""Simulation side of lerobot-chronos: scripted ALOHA demonstrations, the hidden-goal maze, their
+recorders, and eval envs.
 
-- ``aloha_tasks``: what a task is (scene, object poses, waypoint script, reward) and the catalogue.
+- ``task_types``: what an ALOHA task is (scene, object poses, waypoint script, reward).
+- ``act_tasks`` / ``memory_tasks``: ACT's transfer_cube and insertion; put_back and swap, whose
+  right action depends on the past. ``aloha_tasks``: the registry of all four, ``TASKS``.
 - ``aloha_scripted``: end-effector experts, joint-space replay, the MuJoCo 3 fixes.
 - ``rendering``: camera images at the ``stock`` or ``fast`` render quality.
-- ``record``: ``lerobot-chronos-record``, a LeRobotDataset v3 of scripted episodes.
-- ``gym_env`` / ``env_configs``: ``--env.type=chronos_aloha`` for ``lerobot-eval``.
+- ``record``: ``lerobot-chronos-record``, a LeRobotDataset v3 of scripted ALOHA episodes.
+- ``dataset_writer``: what the recorders share (seeds, crash safety, summary, CLI arguments).
+- ``gym_env``: the ALOHA tasks as a gymnasium env.
+- ``hidden_goal_maze``: the hidden-goal maze's env, scripted expert and recorder
+  (``lerobot-chronos-record-hidden-goal-maze``).
+- ``env_configs``: ``--env.type=chronos_aloha`` and ``--env.type=hidden_goal_maze`` for ``lerobot-eval``,
+  and the gym ids; importing it loads no simulator.
 
 dm_control chooses its OpenGL backend when it is first imported, and its default (GLFW) needs a
 display. On a Linux machine without ``DISPLAY`` and without ``MUJOCO_GL`` set, importing this

@@ -24,31 +24,11 @@ frame, from which ``rendering.CameraRig`` renders images exactly, after the fact
 MuJoCo 3 fix: gym-aloha's welds were tuned for MuJoCo 2.3.7 and under 3.x no longer hold the
 grippers' orientation; ``load_mocap_physics`` sets their torque scale to ``WELD_TORQUESCALE``.
 
-Adding a task (e.g. a memory task) needs no change here: define an ``aloha_tasks.AlohaTask`` and
-add it to ``aloha_tasks.TASKS``; the recorder (``--task``), the env config (``--env.task``) and
-``scripted_episode`` then know it. A sketch::
-
-    def put_back_plan(start: InitialState) -> tuple[list[Waypoint], list[Waypoint]]:
-        cube = start.objects[:3]
-        right = [Waypoint(0, start.right[:3], start.right[3:], 0.0),
-                 Waypoint(90, cube + [0, 0, 0.08], quat_about_axis([0, 1, 0], -60), 1.0), ...]
-        left = [Waypoint(0, start.left[:3], start.left[3:], 0.0), ...]
-        return left, right
-
-    def put_back_reward(initial_object_poses):  # called at every reset
-        lifted = False                          # episode memory lives in the closure
-        def reward(physics) -> float:
-            nonlocal lifted
-            ...                                 # contact_pairs(physics), env_state(physics), ...
-        return reward
-
-    PUT_BACK = AlohaTask(
-        name="put_back", description="...", objects=("red_box",),
-        joint_scene=files("lerobot_chronos.sim") / "assets" / "put_back.xml",
-        mocap_scene=files("lerobot_chronos.sim") / "assets" / "put_back_end_effector.xml",
-        sample_object_poses=..., plan=put_back_plan, make_reward=put_back_reward,
-        asset_dirs=(GYM_ALOHA_ASSETS, files("lerobot_chronos.sim") / "assets"),
-    )
+Adding a task needs no change here: define a ``task_types.AlohaTask`` and list it in
+``aloha_tasks.TASKS``; the recorder (``--task``), the env config (``--env.task``) and
+``scripted_episode`` then know it. ``memory_tasks`` is a worked example: scenes of its own
+(``sim/assets/aloha_*.xml``, including gym-aloha's arms and table by file name), waypoints built
+from the initial object poses, and rewards that keep episode memory in a closure made at every reset.
 
 A scene's ``<include>`` and mesh files are looked up by name in ``task.asset_dirs`` (gym-aloha's
 ``scene.xml``, ``vx300s_*.xml`` and meshes by default); new XML files must be declared as package
@@ -77,7 +57,7 @@ from gym_aloha.constants import (
     unnormalize_puppet_gripper_position,
 )
 
-from lerobot_chronos.sim.aloha_tasks import GYM_ALOHA_ASSETS, AlohaTask, InitialState, RewardFn, Waypoint
+from lerobot_chronos.sim.task_types import GYM_ALOHA_ASSETS, AlohaTask, InitialState, RewardFn, Waypoint
 
 ARM_QPOS = 16  # qpos[:16]: per arm 6 joints + 2 fingers; the objects' free joints follow
 MOCAP_BODIES = ("mocap_left", "mocap_right")  # welded to each arm's gripper link in an end-effector scene
@@ -403,7 +383,6 @@ def replay(
         qpos=np.stack(qpos),
         success=bool((rewards >= task.max_reward).any()),
     )
-
 
 
 def scripted_episode(

@@ -91,6 +91,7 @@ def record_episodes(
 
     Args:
         task: task name, for the progress bar and the summary.
+        features: the dataset's features; images of ``dtype: video`` are encoded by LeRobot (``use_videos``).
         episode_frames: ``seed -> frames`` of the episode (dicts for ``LeRobotDataset.add_frame``, produced
             lazily if images are rendered), or None when the seed's episode failed.
         sidecar: ``(kept seeds, failed seeds) -> dict`` written to ``SIDECAR``.
@@ -110,7 +111,8 @@ def record_episodes(
             f"{root} already exists. Choose another --root, or pass --overwrite to replace it "
             "once the new recording is complete."
         )
-    has_images = any(f["dtype"] in ("image", "video") for f in features.values())
+    videos = any(f["dtype"] == "video" for f in features.values())
+    has_images = videos or any(f["dtype"] == "image" for f in features.values())
     root.parent.mkdir(parents=True, exist_ok=True)
     holder = Path(tempfile.mkdtemp(prefix=f".{root.name}.partial-", dir=root.parent))
     staging = holder / root.name
@@ -124,7 +126,7 @@ def record_episodes(
             features=features,
             root=staging,
             robot_type=robot_type,
-            use_videos=False,
+            use_videos=videos,
             image_writer_threads=4 if has_images else 0,
         )
         seed = start_seed
@@ -149,7 +151,7 @@ def record_episodes(
                 seed += 1
         dataset.finalize()
         (staging / SIDECAR).write_text(json.dumps(sidecar(kept, failed), indent=2) + "\n")
-        _remove_empty_dirs(staging / "images")  # PNGs are embedded into the parquet files by now
+        _remove_empty_dirs(staging / "images")  # PNGs are in the parquet files or encoded into videos by now
         _move_into_place(staging, root, overwrite)
         completed = True
     finally:

@@ -1,4 +1,4 @@
-"""Gymnasium env of the ALOHA tasks in ``aloha_tasks``, as ``lerobot-eval`` steps it.
+"""Gymnasium env of the ALOHA tasks in ``aloha_tasks.TASKS``, as ``lerobot-eval`` steps it.
 
 Observation keys follow LeRobot's conventions (``lerobot.envs.utils.preprocess_observation``
 renames them):
@@ -26,9 +26,10 @@ import numpy as np
 from gymnasium import spaces
 
 from lerobot_chronos.sim.aloha_scripted import joint_environment, observe
-from lerobot_chronos.sim.aloha_tasks import FPS, get_task
+from lerobot_chronos.sim.aloha_tasks import get_task
 from lerobot_chronos.sim.memory_tasks import SPECS, with_variant
 from lerobot_chronos.sim.rendering import RENDER_QUALITIES, CameraRig, RenderQuality
+from lerobot_chronos.sim.task_types import FPS
 
 VISUALIZATION_CAMERA = "top"
 

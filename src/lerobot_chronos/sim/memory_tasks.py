@@ -20,8 +20,8 @@ work and the left one stays at its start pose.
   that rule a memoryless policy could always swap by moving the blocks round the three pads.
   Chance level of the remembered choice: 1/2.
 
-Both follow ``aloha_tasks``'s recipe (end-effector waypoints, replayed in joint space by
-``aloha_scripted``) and register in ``aloha_tasks.TASKS``, so the recorder
+Both follow the recipe of ``task_types`` (end-effector waypoints, replayed in joint space by
+``aloha_scripted``) and are listed in ``aloha_tasks.TASKS``, so the recorder
 (``lerobot-chronos-record --task put_back``) and ``--env.type=chronos_aloha --env.task=swap``
 serve them unchanged.
 
@@ -34,7 +34,8 @@ Only the history may tell the aliased moments apart, so their scenes must not de
   (``PUT_BACK_REST``, ``SWAP_REST``): the aliased moments are the ends of these rests;
 - the joint-space replay's tracking error is compensated (``move_waypoints``, ``Corrections``),
   so that blocks land where planned to about a millimetre whichever pad they came from.
-  ``replay_errors`` measures what is left; ``tests/test_memory_tasks.py`` bounds it.
+  ``scripts/calibrate_memory_tasks.py`` measures what is left and fits the corrections;
+  ``tests/test_memory_tasks.py`` bounds it.
 
 Episodes: put-back 300 steps (the expert succeeds by step 265), swap 400 (by step 395), at 50 Hz.
 Expert success, joint-space replay, measured with ``scripted_episode(task, seed).success``:
@@ -54,8 +55,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from lerobot_chronos.sim.aloha_tasks import (
-    TASKS,
+from lerobot_chronos.sim.task_types import (
     AlohaTask,
     InitialState,
     RewardFn,
@@ -123,14 +123,14 @@ class Corrections(NamedTuple):
 
     ``pick``: source pad -> (dx, dy) added to the grasp point. ``place``: (source pad, target pad)
     -> (dx, dy, dyaw) added to the release point and to the gripper's heading (radians) while it
-    carries the block there. Measured with ``replay_errors`` and fitted by ``calibrate``.
+    carries the block there. Measured and fitted by ``scripts/calibrate_memory_tasks.py``.
     """
 
     pick: dict[str, np.ndarray]
     place: dict[tuple[str, str], np.ndarray]
 
 
-# `calibrate(name, CORRECTIONS)` reproduces these (python -c, about a minute per task).
+# `python scripts/calibrate_memory_tasks.py --task put_back` (or swap) reproduces these, about a minute per task.
 CORRECTIONS = Corrections(
     pick={
         "origin_0": np.array([0.0, -0.0016]),
@@ -484,7 +484,7 @@ SWAP = AlohaTask(
 )
 
 # ---------------------------------------------------------------------------------------------
-# The structure of an episode, for the tests and the calibration.
+# The structure of an episode: forced start layouts (the env's `variant` option), the tests, the calibration.
 
 
 class MemoryTaskSpec(NamedTuple):
@@ -522,95 +522,3 @@ def with_variant(task: AlohaTask, variant: int) -> AlohaTask:
     """``task`` with its start layout forced to ``variant``; the offsets still come from the seed."""
     poses = SPECS[task.name].poses
     return dataclasses.replace(task, sample_object_poses=lambda seed: poses(seed, variant))
-
-
-def with_corrections(task: AlohaTask, corrections: Corrections) -> AlohaTask:
-    plan = SPECS[task.name].plan
-    return dataclasses.replace(task, plan=lambda start: plan(start, corrections))
-
-
-class ReplayErrors(NamedTuple):
-    """The replay against the plan (``replay_errors``)."""
-
-    pick: dict[str, np.ndarray]  # source pad -> (n, 3): grasp point (m) when the fingers start closing
-    place: dict[tuple[str, str], np.ndarray]  # (source, target) -> (n, 3): landing x, y (m) and yaw (rad)
-
-
-def replay_errors(task: AlohaTask, seeds: Sequence[int]) -> ReplayErrors:
-    """Where the replayed arm grasps and where the blocks land, minus the plan, over ``seeds`` and every layout.
-
-    Landing is measured at the end of the rest after each move.
-    """
-    import mujoco as mj
-
-    from lerobot_chronos.sim.aloha_scripted import joint_environment, mocap_environment, scripted_episode
-
-    spec = SPECS[task.name]
-    mocap_env, joint_env = mocap_environment(task), joint_environment(task)
-    # The grasp point (the right mocap frame) in the right gripper link's frame, from the weld.
-    model = mocap_env.physics.model
-    (weld,) = (
-        eq
-        for eq in np.flatnonzero(model.eq_type == mj.mjtEq.mjEQ_WELD)
-        if model.eq_obj1id[eq] == model.body("mocap_right").id
-    )
-    offset, offset_quat = np.zeros(3), np.zeros(4)
-    mj.mju_negPose(offset, offset_quat, model.eq_data[weld, 3:6], model.eq_data[weld, 6:10])
-    fk = joint_env.physics.copy()
-
-    def grasp_point(qpos: np.ndarray) -> np.ndarray:
-        fk.data.qpos[:] = qpos
-        fk.forward()
-        link = "vx300s_right/gripper_link"
-        return fk.named.data.xpos[link] + fk.named.data.xmat[link].reshape(3, 3) @ offset
-
-    pick: dict[str, list[np.ndarray]] = {}
-    place: dict[tuple[str, str], list[np.ndarray]] = {}
-    to_grasp = MOVE.approach + MOVE.descend + MOVE.settle
-    for variant in range(spec.variants):
-        forced = with_variant(task, variant)
-        for seed in seeds:
-            replay = scripted_episode(forced, seed, mocap_env, joint_env).replay
-            poses = replay.exact_object_poses
-            start = poses[0]
-            steps = zip(spec.moves(start), move_starts(task.name), home_frames(task.name), strict=True)
-            for k, ((block, move), begin, frame) in enumerate(steps):
-                xy = start[7 * block : 7 * block + 2]
-                offset_xy = xy - spec.pads[nearest_pad(xy, spec.pads)]
-                grasp_frame = begin + to_grasp + (FIRST_APPROACH if k == 0 else 0)
-                planned_grasp = np.r_[spec.pads[move.source] + offset_xy, GRASP_Z]
-                pick.setdefault(move.source, []).append(grasp_point(replay.qpos[grasp_frame]) - planned_grasp)
-                landed = poses[min(frame, len(poses) - 1), 7 * block : 7 * block + 7]
-                error = np.r_[landed[:2] - (spec.pads[move.target] + offset_xy), yaw(landed[3:])]
-                place.setdefault(tuple(move), []).append(error)
-    return ReplayErrors(
-        pick={key: np.stack(value) for key, value in pick.items()},
-        place={key: np.stack(value) for key, value in place.items()},
-    )
-
-
-def calibrate(
-    name: str, corrections: Corrections, seeds: Sequence[int] = (0, 1), pick_rounds: int = 3, place_rounds: int = 4
-) -> Corrections:
-    """Fit ``Corrections`` for task ``name`` by fixed-point rounds, starting from ``corrections``.
-
-    First the grasp points' y (the fingers close along y: an off-centre grasp pushes and tilts
-    the block), then the landing x, y and yaw. A move's landing inherits the error of the moves
-    before it, so later moves settle a round later. Zero corrections converge too, in more rounds.
-    """
-    task = MEMORY_TASKS[name]
-    pick = {pad: value.copy() for pad, value in corrections.pick.items()}
-    place = {move: value.copy() for move, value in corrections.place.items()}
-    for _ in range(pick_rounds):
-        errors = replay_errors(with_corrections(task, Corrections(pick, place)), seeds)
-        for pad, error in errors.pick.items():
-            pick[pad][1] -= error[:, 1].mean()
-    for _ in range(place_rounds):
-        errors = replay_errors(with_corrections(task, Corrections(pick, place)), seeds)
-        for move, error in errors.place.items():
-            place[move] -= error.mean(axis=0)
-    return Corrections(pick, place)
-
-
-MEMORY_TASKS: dict[str, AlohaTask] = {task.name: task for task in (PUT_BACK, SWAP)}
-TASKS.update(MEMORY_TASKS)

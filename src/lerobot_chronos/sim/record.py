@@ -9,6 +9,11 @@ Examples::
     lerobot-chronos-record --task insertion --num-episodes 50 --root data/insertion_top \\
         --cameras top --image-size 240 320 --no-environment-state
 
+    # the layout of LeRobot's hub datasets (lerobot/aloha_sim_transfer_cube_human and the like):
+    # the top camera at 480x640 as AV1 video, no object poses
+    lerobot-chronos-record --task transfer_cube --num-episodes 50 --root data/transfer_cube_video \\
+        --cameras top --video --no-environment-state
+
 Episodes come from ``aloha_scripted.scripted_episode``: seeds ``start_seed, start_seed + 1, ...``
 are tried in order and an episode is kept only if its joint-space replay reaches the task's
 maximum reward, until ``num_episodes`` are kept (or ``max_attempts`` seeds were tried, which is
@@ -17,8 +22,12 @@ gym-aloha, so evaluate on seeds the recording did not use.
 
 Features use the names of LeRobot's ALOHA datasets, so one training command serves both:
 ``observation.state`` (14,) and ``action`` (14,) float32, ``observation.images.<camera>``
-(H, W, 3) stored as PNG (``dtype: image``, no video codec), plus
-``observation.environment_state`` (7 x n_objects,) float32 unless ``--no-environment-state``.
+(H, W, 3), plus ``observation.environment_state`` (7 x n_objects,) float32 unless
+``--no-environment-state``. Images are stored as PNG (``dtype: image``, no video codec), or with
+``--video`` as video (``dtype: video``) by LeRobot's own encoder at its defaults (AV1 through
+pyav's libsvtav1), as the hub datasets are. Reading a video back decodes it with torchcodec, which
+needs the system's FFmpeg libraries; without them LeRobot falls back to pyav by itself. The hub
+datasets were rendered by gym-aloha: ``--render-quality stock`` renders as it does.
 ``meta/chronos_sim.json`` records how the dataset was made (task, kept and skipped seeds,
 cameras, image size, render quality, versions).
 
@@ -46,7 +55,7 @@ from lerobot_chronos.sim.aloha_scripted import (
     scripted_episode,
     set_configuration,
 )
-from lerobot_chronos.sim.aloha_tasks import FPS, MOTOR_NAMES, TASKS, AlohaTask, get_task
+from lerobot_chronos.sim.aloha_tasks import TASKS, get_task
 from lerobot_chronos.sim.dataset_writer import (
     RecordSummary,
     add_recorder_arguments,
@@ -55,6 +64,7 @@ from lerobot_chronos.sim.dataset_writer import (
     run_recorder_cli,
 )
 from lerobot_chronos.sim.rendering import RENDER_QUALITIES, CameraRig, RenderQuality
+from lerobot_chronos.sim.task_types import FPS, MOTOR_NAMES, AlohaTask
 
 ROBOT_TYPE = "aloha"
 
@@ -65,8 +75,9 @@ def dataset_features(
     image_height: int = 480,
     image_width: int = 640,
     environment_state: bool = True,
+    video: bool = False,
 ) -> dict[str, dict]:
-    """LeRobotDataset features of a recording (LeRobot's ALOHA names; images as PNG)."""
+    """LeRobotDataset features of a recording (LeRobot's ALOHA names); images as PNG, or as video if ``video``."""
     features = {
         OBS_STATE: {"dtype": "float32", "shape": (14,), "names": list(MOTOR_NAMES)},
         ACTION: {"dtype": "float32", "shape": (14,), "names": list(MOTOR_NAMES)},
@@ -79,7 +90,7 @@ def dataset_features(
         }
     for camera in cameras:
         features[f"{OBS_IMAGES}.{camera}"] = {
-            "dtype": "image",
+            "dtype": "video" if video else "image",
             "shape": (image_height, image_width, 3),
             "names": ["height", "width", "channel"],
         }
@@ -98,6 +109,7 @@ def record_dataset(
     image_width: int = 640,
     render_quality: RenderQuality = "fast",
     environment_state: bool = True,
+    video: bool = False,
     overwrite: bool = False,
     progress: bool = True,
 ) -> RecordSummary:
@@ -114,6 +126,7 @@ def record_dataset(
         image_height, image_width: image size (at most 480 x 640, the scenes' offscreen buffer).
         render_quality: ``fast`` or ``stock`` (see ``rendering.py``).
         environment_state: record ``observation.environment_state`` (object poses).
+        video: store the camera images as video (LeRobot's encoder, AV1) instead of PNG; needs ``cameras``.
         overwrite: replace an existing ``root`` once the new dataset is complete.
         progress: show a progress bar.
     """
@@ -121,6 +134,8 @@ def record_dataset(
     if render_quality not in RENDER_QUALITIES:
         raise ValueError(f"render quality must be one of {RENDER_QUALITIES}, got {render_quality!r}.")
     cameras = list(cameras)
+    if video and not cameras:
+        raise ValueError("video stores camera images: give cameras (--cameras top) with it.")
     render = _image_renderer(spec, cameras, image_height, image_width, render_quality) if cameras else None
     mocap_env, joint_env = mocap_environment(spec), joint_environment(spec)
 
@@ -151,7 +166,7 @@ def record_dataset(
         root,
         repo_id or f"local/aloha_sim_{spec.name}_scripted",
         FPS,
-        dataset_features(spec, cameras, image_height, image_width, environment_state),
+        dataset_features(spec, cameras, image_height, image_width, environment_state, video),
         ROBOT_TYPE,
         episode_frames,
         sidecar,
@@ -216,6 +231,11 @@ def build_parser() -> argparse.ArgumentParser:
         default=True,
         help="record observation.environment_state, the object poses (default: on)",
     )
+    parser.add_argument(
+        "--video",
+        action="store_true",
+        help="store the camera images as AV1 video, as LeRobot's hub datasets do (default: PNG images)",
+    )
     return parser
 
 
@@ -228,6 +248,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             task=args.task,
             render_quality=args.render_quality,
             environment_state=args.environment_state,
+            video=args.video,
             **recorder_kwargs(args),
         ),
     )
