@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from lerobot.datasets import LeRobotDataset
 from lerobot.envs.configs import EnvConfig
+from lerobot.envs.factory import make_env
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
 from lerobot_chronos.sim import aloha_scripted, env_configs, memory_tasks, record
@@ -362,6 +363,12 @@ def test_maze_env_type_and_its_deprecated_name():
     assert isinstance(old, HiddenGoalMazeEnvConfig) and type(old) is ChronosMazeEnvConfig
     assert old.gym_id == cfg.gym_id == env_configs.HIDDEN_GOAL_MAZE_GYM_ID
     assert old.features.keys() == cfg.features.keys() | {"pixels/top"}
+    vec = make_env(cfg, n_envs=1)["hidden_goal_maze"][0]  # as lerobot-eval builds it
+    try:
+        observation, _ = vec.reset(seed=[3])
+        assert observation["agent_pos"].shape == (1, 4) and vec.call("_max_episode_steps") == (250,)
+    finally:
+        vec.close()
 
 
 def test_maze_recorder_cli_and_its_deprecated_name(tmp_path, capsys):
