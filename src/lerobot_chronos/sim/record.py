@@ -11,7 +11,7 @@ Examples::
 
     # the layout of LeRobot's hub datasets (lerobot/aloha_sim_transfer_cube_human and the like):
     # the top camera at 480x640 as AV1 video, no object poses (rendering and encoding took 31 s
-    # per 400-frame episode on a 2-core CPU shared with other jobs)
+    # per 400-frame episode on 2 cores of an Intel Xeon at a load average of about 2)
     lerobot-chronos-record --task transfer_cube --num-episodes 50 --root data/transfer_cube_video \\
         --cameras top --video --no-environment-state
 
