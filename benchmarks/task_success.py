@@ -38,7 +38,6 @@ import torch
 
 from lerobot_chronos.pipeline import (
     BIN,
-    CHRONOS_CPU_FLAGS,
     episode_length,
     eval_command,
     record_command,
@@ -46,12 +45,13 @@ from lerobot_chronos.pipeline import (
     success_rate,
     train_command,
 )
+from lerobot_chronos.presets import CPU_PRESET
 from lerobot_chronos.sim.env_configs import CHANCE_LEVELS
 
 RESULTS = Path(__file__).parent / "results"
 ENV_NORMALIZATION = '{"VISUAL": "MEAN_STD", "STATE": "MEAN_STD", "ENV": "MEAN_STD", "ACTION": "MEAN_STD"}'
 POLICIES = {
-    "chronos": ({**CHRONOS_CPU_FLAGS}, 2),
+    "chronos": ({**CPU_PRESET}, 2),
     "act": ({"normalization_mapping": ENV_NORMALIZATION, "optimizer_lr": 1e-4}, 8),
     "diffusion": (
         {

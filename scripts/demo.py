@@ -4,6 +4,7 @@ lerobot-train, evaluate it with lerobot-eval, report. Every stage runs the real 
     .venv/bin/python scripts/demo.py                      # state-only transfer-cube (the default)
     .venv/bin/python scripts/demo.py --task insertion --episodes 50 --steps 20000 --cameras top
 
+Each stage's output (LeRobot's own log and progress lines) is shown as it runs and kept in its log.
 Outputs go to --output (default outputs/demo): data/, train/, eval/, the stage logs and report.json.
 """
 
@@ -13,14 +14,8 @@ import shutil
 import sys
 from pathlib import Path
 
-from lerobot_chronos.pipeline import (
-    CHRONOS_CPU_FLAGS,
-    eval_command,
-    record_command,
-    run_stage,
-    success_rate,
-    train_command,
-)
+from lerobot_chronos.pipeline import eval_command, record_command, run_stage, success_rate, train_command
+from lerobot_chronos.presets import CPU_PRESET
 
 
 def main() -> None:
@@ -44,7 +39,7 @@ def main() -> None:
     args.output.mkdir(parents=True)
     data, train, evaluation = args.output / "data", args.output / "train", args.output / "eval"
     repo_id = f"local/aloha_sim_{args.task}_scripted"
-    flags = dict(CHRONOS_CPU_FLAGS)
+    flags = dict(CPU_PRESET)
     if args.cameras:
         flags["pretrained_backbone_weights"] = "null"  # offline: no ImageNet download
 

@@ -1,6 +1,9 @@
-"""The command lines that scripts/demo.py and benchmarks/task_success.py run are accepted by the real tools."""
+"""The command lines that scripts/demo.py and benchmarks/task_success.py run are accepted by the real tools, and
+run_stage shows each stage's output live while it keeps it in the stage's log."""
 
+import io
 import subprocess
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -9,7 +12,7 @@ import pytest
 from lerobot.datasets import LeRobotDataset
 from lerobot.envs.configs import EnvConfig
 
-from lerobot_chronos.pipeline import MAZE_TASK, episode_length, eval_command, record_command
+from lerobot_chronos.pipeline import MAZE_TASK, episode_length, eval_command, record_command, run_stage
 from lerobot_chronos.sim.env_configs import ChronosAlohaEnvConfig
 from lerobot_chronos.sim.env_configs import ChronosMazeEnvConfig
 
@@ -45,3 +48,46 @@ def test_record_command_runs_the_task_recorder(task, tmp_path):
     assert result.returncode == 0, result.stdout + result.stderr
     assert f"Recorded 1 {task} episodes" in result.stdout
     assert LeRobotDataset("local/test", root=root).num_episodes == 1
+
+
+class _SignallingStdout(io.StringIO):
+    """A terminal stand-in that creates ``flag`` as soon as it is shown the line ``first``."""
+
+    def __init__(self, flag: Path):
+        super().__init__()
+        self.flag = flag
+
+    def write(self, text: str) -> int:
+        if text == "first\n":
+            self.flag.touch()
+        return super().write(text)
+
+
+def test_run_stage_streams_lines_while_the_command_runs_and_logs_them(tmp_path, monkeypatch):
+    # The child prints "second" only once the terminal has shown "first": a buffered run_stage would time out.
+    flag = tmp_path / "shown"
+    child = (
+        "import pathlib, sys, time\n"
+        "print('first')\n"
+        "deadline = time.monotonic() + 30\n"
+        f"while not pathlib.Path({str(flag)!r}).exists():\n"
+        "    if time.monotonic() > deadline: sys.exit('first was not shown while the command ran')\n"
+        "    time.sleep(0.01)\n"
+        "print('second', file=sys.stderr)\n"
+    )
+    terminal = _SignallingStdout(flag)
+    monkeypatch.setattr(sys, "stdout", terminal)
+    log = tmp_path / "stage.log"
+    run_stage("stage", [sys.executable, "-c", child], log)
+    assert "first\nsecond\n" in terminal.getvalue()
+    assert log.read_text() == "first\nsecond\n"
+
+
+def test_run_stage_exits_with_the_log_tail_when_the_command_fails(tmp_path, capsys):
+    log = tmp_path / "stage.log"
+    with pytest.raises(SystemExit) as failed:
+        run_stage("train", [sys.executable, "-c", "import sys; print('step 1 ok'); sys.exit('diverged')"], log)
+    message = str(failed.value.code)
+    assert message.startswith("train failed (exit 1)") and f"see {log}" in message
+    assert message.endswith("step 1 ok\ndiverged\n")
+    assert "step 1 ok" in capsys.readouterr().out  # shown live as well

@@ -4,6 +4,7 @@ Used by ``scripts/demo.py`` (the main job) and ``benchmarks/task_success.py`` (C
 Diffusion Policy on the same data); nothing here re-implements a LeRobot entry point.
 """
 
+import io
 import json
 import os
 import subprocess
@@ -16,32 +17,23 @@ from lerobot_chronos.sim.aloha_tasks import get_task
 
 BIN = Path(sys.executable).parent
 
-# A CPU-sized Chronos (the config's defaults are the paper's 0.3B GPU model).
-CHRONOS_CPU_FLAGS = {
-    "token_dim": 128,
-    "proprio_dim": 64,
-    "ssm_layers": 2,
-    "ssm_state_dim": 32,
-    "ssm_head_dim": 32,
-    "condition_dim": 128,
-    "generator_dim": 256,
-    "generator_blocks": 2,
-    "bridge_hidden_dim": 256,
-    "optimizer_lr": 1e-3,
-    "scheduler_warmup_steps": 50,
-    "max_episode_length": 400,
-}
-
 
 def run_stage(stage: str, cmd: list[str], log: Path) -> float:
-    """Run one command with its output in ``log``; exit with the log's tail if it fails. Returns seconds."""
+    """Run one command, its output (stdout and stderr) streamed line by line to the terminal and to ``log``;
+    exit with the log's tail if it fails. Returns seconds."""
     print(f"\n=== {stage}: {' '.join(cmd)}", flush=True)
     start = time.monotonic()
-    with log.open("w") as f:
-        result = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "PYTHONUNBUFFERED": "1"}  # the child's lines arrive as written
+    with log.open("w") as f, subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env) as child:
+        # newline="": a progress bar's carriage returns stay carriage returns (redrawn in place, as in a terminal)
+        for line in io.TextIOWrapper(child.stdout, encoding="utf-8", errors="replace", newline=""):
+            sys.stdout.write(line)
+            sys.stdout.flush()
+            f.write(line)
+            f.flush()
     elapsed = time.monotonic() - start
-    if result.returncode != 0:
-        sys.exit(f"{stage} failed (exit {result.returncode}) after {elapsed:.0f} s; see {log}\n{log.read_text()[-3000:]}")
+    if child.returncode != 0:
+        sys.exit(f"{stage} failed (exit {child.returncode}) after {elapsed:.0f} s; see {log}\n{log.read_text()[-3000:]}")
     print(f"    done in {elapsed:.0f} s (log: {log})", flush=True)
     return elapsed
 
@@ -62,7 +54,7 @@ def record_command(task: str, root: Path, repo_id: str, episodes: int, cameras: 
     else:
         cmd = [str(BIN / "lerobot-chronos-record"), "--task", task]
         image_size = ["240", "320"]
-    cmd += ["--root", str(root), "--repo-id", repo_id, "--num-episodes", str(episodes), "--no-progress"]
+    cmd += ["--root", str(root), "--repo-id", repo_id, "--num-episodes", str(episodes)]
     if cameras:
         cmd += ["--cameras", *cameras, "--image-size", *image_size]
     return cmd
