@@ -105,6 +105,24 @@ def test_step_by_step_deployment_equals_the_parallel_pass(policy_and_dataset):
         torch.testing.assert_close(y_t, y[:, t], rtol=1e-4, atol=1e-4)
 
 
+def test_last_step_holds_the_token_and_context_of_the_latest_control_step(policy_and_dataset):
+    policy, dataset = policy_and_dataset
+    policy.eval()
+    keys = list(policy.config.input_features)
+    obs, _, _ = episodes_from_windows(first_frames_batch(dataset, [0, 4]), keys, 24)
+    with torch.no_grad():
+        x = policy.model.tokenizer(obs)
+        y = policy.model.ssm(x)
+    policy.reset()
+    assert policy.last_step is None
+    for t in range(5):
+        policy.select_action({k: obs[k][:, t] for k in keys})
+        torch.testing.assert_close(policy.last_step.x, x[:, t], rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(policy.last_step.y, y[:, t], rtol=1e-4, atol=1e-4)
+    policy.reset()
+    assert policy.last_step is None
+
+
 def test_markovian_ablation_sees_the_present_token_only_and_deploys_as_it_trains(reach_dataset_root):
     cfg = config_for(reach_dataset_root, markovian=True)
     policy, dataset = ChronosPolicy(cfg), episode_dataset(reach_dataset_root, cfg)

@@ -14,6 +14,7 @@ action queue or temporal ensemble, steps one token per control step and rebuilds
 
 from collections import deque
 from pathlib import Path
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -197,6 +198,14 @@ class ChronosModel(nn.Module):
         return total, info
 
 
+class ControlStep(NamedTuple):
+    """What one control step computed: the state token x_t (eq. state_token) and the history context y_t
+    (eq. ssm_recurrence_revised), each (B, d)."""
+
+    x: Tensor
+    y: Tensor
+
+
 class ChronosPolicy(PreTrainedPolicy):
     """LeRobot policy wrapper: whole-episode training, one-token-per-step deployment.
 
@@ -236,6 +245,7 @@ class ChronosPolicy(PreTrainedPolicy):
         self._caches: list[SSMCache] | None = None
         self._latent: LatentState | None = None
         self._batch_size: int | None = None
+        self._last_step: ControlStep | None = None
         self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
         self._ensembler = (
             ACTTemporalEnsembler(self.config.temporal_ensemble_coeff, self.config.chunk_size)
@@ -278,6 +288,12 @@ class ChronosPolicy(PreTrainedPolicy):
             self._action_queue.extend(chunk[:, : self.config.n_action_steps].transpose(0, 1))
         return self._action_queue.popleft()
 
+    @property
+    def last_step(self) -> ControlStep | None:
+        """x_t and y_t of the latest control step (``select_action`` / ``predict_action_chunk``), None after
+        ``reset()``: what an analysis of the memory reads, e.g. at aliased moments."""
+        return self._last_step
+
     # --- Deployment internals --------------------------------------------------------------------------
 
     def _observe(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
@@ -298,6 +314,7 @@ class ChronosPolicy(PreTrainedPolicy):
         y, caches = self.model.ssm.step(x, self._caches)  # (B, d)
         if not self.config.markovian:
             self._caches = caches
+        self._last_step = ControlStep(x, y)
         return x, y
 
     def _generate(self, x: Tensor, y: Tensor, noise: Tensor | None) -> Tensor:
