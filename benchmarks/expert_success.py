@@ -1,7 +1,7 @@
 """Success rate of the scripted experts over a range of seeds (the figures quoted in README.md).
 
-    .venv/bin/python benchmarks/expert_success.py --task put_back --seeds 100
-    .venv/bin/python benchmarks/expert_success.py --task hidden_goal_maze --seeds 200
+    .venv/bin/python -m benchmarks.expert_success --task put_back --seeds 100
+    .venv/bin/python -m benchmarks.expert_success --task hidden_goal_maze --seeds 200
 """
 
 import argparse
@@ -12,11 +12,11 @@ from lerobot_chronos.sim.hidden_goal_maze.env import HiddenGoalMazeEnv
 from lerobot_chronos.sim.hidden_goal_maze.expert import expert_episode
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", required=True, choices=[*sorted(TASKS), "hidden_goal_maze"])
     parser.add_argument("--seeds", type=int, default=50, help="seeds 0 .. N-1")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     if args.task == "hidden_goal_maze":
         env = HiddenGoalMazeEnv()
         failed = [s for s in range(args.seeds) if not expert_episode(s, env=env).success]

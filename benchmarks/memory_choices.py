@@ -8,7 +8,7 @@ failure (wrong choice) from an execution failure (right choice, task not complet
   red right after blue's), against the pad red did start on;
 - hidden_goal_maze: the arm the ball ends in, against the goal arm shown at the start.
 
-    .venv/bin/python benchmarks/memory_choices.py --task put_back --policy PATH --seeds 1000 1019
+    .venv/bin/python -m benchmarks.memory_choices --task put_back --policy PATH --seeds 1000 1019
 
 PATH is any LeRobot policy checkpoint (Chronos, ACT, Diffusion, ...) trained on the task's state observations.
 Episode ``seed`` uses the scene of ``reset(seed=seed)`` and ``torch.manual_seed(seed)``, so a run repeats exactly.
@@ -19,33 +19,14 @@ from collections import Counter
 
 import gymnasium as gym
 import numpy as np
-import torch
 from lerobot.configs.policies import PreTrainedConfig
-from lerobot.envs.utils import preprocess_observation
 from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
-from lerobot_chronos.sim.env_configs import GYM_ID
-from lerobot_chronos.sim.env_configs import HIDDEN_GOAL_MAZE_GYM_ID as MAZE_GYM_ID
+from benchmarks.rollouts import TASKS, run_episode
 from lerobot_chronos.sim.hidden_goal_maze.env import GOAL_NAMES
-from lerobot_chronos.sim.memory_tasks import (
-    PUT_BACK,
-    PUT_BACK_PADS,
-    SWAP,
-    SWAP_PADS,
-    nearest_pad,
-    put_back_origin,
-    put_back_poses,
-    stands_on,
-    swap_layout,
-    swap_poses,
-)
+from lerobot_chronos.sim.memory_tasks import PUT_BACK_PADS, SWAP_PADS, nearest_pad, stands_on
 
 MOVED = 0.02  # a block this far (metres) from where it was has been picked up
-
-
-def put_back_env() -> gym.Env:
-    """Put-back capped at its episode length, as ``lerobot-eval --env.task=put_back`` runs it."""
-    return gym.make(GYM_ID, task="put_back", max_episode_steps=PUT_BACK.episode_length)
 
 
 def put_back_chosen(env: gym.Env, observations: list[dict]) -> list[str]:
@@ -53,11 +34,6 @@ def put_back_chosen(env: gym.Env, observations: list[dict]) -> list[str]:
     remember yet) or ends nearest it."""
     pads = [nearest_pad(np.asarray(o["environment_state"][:2]), PUT_BACK_PADS) for o in observations]
     return [pads[-1]] if "middle" in pads and pads[-1] != "middle" else []
-
-
-def swap_env() -> gym.Env:
-    """Swap capped at its episode length, as ``lerobot-eval --env.task=swap`` runs it."""
-    return gym.make(GYM_ID, task="swap", max_episode_steps=SWAP.episode_length)
 
 
 def resting_pad(pose: np.ndarray) -> str | None:
@@ -94,51 +70,24 @@ def maze_chosen(env: gym.Env, observations: list[dict]) -> list[str]:
     return [] if arm is None else [GOAL_NAMES[arm]]
 
 
-TASKS = {  # env factory; what episode `seed` must remember, after reset(seed); the choices the policy made
-    "put_back": (put_back_env, lambda env, seed: put_back_origin(put_back_poses(seed)), put_back_chosen),
-    "swap": (swap_env, lambda env, seed: swap_layout(swap_poses(seed))[0], swap_chosen),
-    "hidden_goal_maze": (
-        lambda: gym.make(MAZE_GYM_ID),
-        lambda env, seed: GOAL_NAMES[env.unwrapped.goal_arm],
-        maze_chosen,
-    ),
-}
+CHOSEN = {"put_back": put_back_chosen, "swap": swap_chosen, "hidden_goal_maze": maze_chosen}  # the choices made
 
 
-def run_episode(policy, pre, post, env: gym.Env, seed: int, options: dict | None = None) -> tuple[list[dict], bool]:
-    """One closed-loop episode from ``reset(seed, options)`` until the env ends it, with ``torch.manual_seed(seed)``
-    so the policy's own sampling (diffusion noise, IMLE latents) repeats. Returns the observations (the first and
-    one after every step) and whether the episode succeeded at any step, as lerobot-eval counts it."""
-    observation, _ = env.reset(seed=seed, options=options)
-    policy.reset()
-    torch.manual_seed(seed)
-    success, observations = False, [observation]
-    while True:
-        batch = preprocess_observation({k: v[None] for k, v in observation.items()})
-        with torch.inference_mode():
-            action = post(policy.select_action(pre(batch)))
-        observation, _, terminated, truncated, info = env.step(action[0].numpy())
-        observations.append(observation)
-        success = success or bool(info.get("is_success", False))
-        if terminated or truncated:
-            return observations, success
-
-
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", choices=sorted(TASKS), required=True)
     parser.add_argument("--policy", required=True)
     parser.add_argument("--seeds", type=int, nargs=2, default=[1000, 1019], help="first and last seed")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     policy = get_policy_class(PreTrainedConfig.from_pretrained(args.policy).type).from_pretrained(args.policy)
     policy.eval()
     pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
-    make_env, remembered, chosen_by = TASKS[args.task]
-    env = make_env()
+    task, chosen_by = TASKS[args.task], CHOSEN[args.task]
+    env = task.make_env()
     outcomes = Counter()
     for seed in range(args.seeds[0], args.seeds[1] + 1):
         observations, success = run_episode(policy, pre, post, env, seed)
-        target, chosen = remembered(env, seed), chosen_by(env, observations)
+        target, chosen = task.remembered(env, seed), chosen_by(env, observations)
         if success:
             outcomes["success"] += 1
         elif not chosen:

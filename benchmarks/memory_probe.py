@@ -1,5 +1,5 @@
 """Can the remembered choice be read from the state token x_t, or only from the history context y_t, at
-aliased moments? The quantitative companion of representation_figure.py.
+aliased moments? The quantitative companion of benchmarks.representation_figure.
 
 Rolls out a trained state-only Chronos policy on many seeds, records x_t, y_t and the raw observation o_t
 at every step, and labels each step with what the episode must remember (put_back: the pad of origin;
@@ -14,7 +14,7 @@ steps can be few and from few episodes. The script therefore also probes every s
 WINDOW steps of episode time, from the raw observation o_t as well: where o_t is near chance the window is
 aliased in the linear sense, and y_t above it is memory.
 
-    .venv/bin/python benchmarks/memory_probe.py --policy PATH --task put_back --seeds 1000 1029
+    .venv/bin/python -m benchmarks.memory_probe --policy PATH --task put_back --seeds 1000 1029
 """
 
 import argparse
@@ -22,9 +22,8 @@ import argparse
 import numpy as np
 import torch
 from lerobot.policies.factory import make_pre_post_processors
-from memory_choices import TASKS
-from representation_figure import ALIASED, rollout
 
+from benchmarks.rollouts import ALIASED, TASKS, record_episode
 from lerobot_chronos.modeling_chronos import ChronosPolicy
 
 RIDGE = 1.0  # ridge penalty of the probe, on standardised features
@@ -69,24 +68,24 @@ def scorable(labels: np.ndarray, episodes: np.ndarray, n_classes: int) -> bool:
     return len({(label, seed % 2) for label, seed in zip(labels, episodes)}) == 2 * n_classes
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", required=True)
     parser.add_argument("--task", choices=sorted(TASKS), required=True)
     parser.add_argument("--seeds", type=int, nargs=2, default=[1000, 1029], help="first and last seed")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     policy = ChronosPolicy.from_pretrained(args.policy)
     if policy.config.image_features:
         raise SystemExit("This probe rolls out state-only policies.")
     pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
-    make_env, label_of, _ = TASKS[args.task]
-    env = make_env()
+    task = TASKS[args.task]
+    env = task.make_env()
     xs, ys, observations, labels, episodes, times = [], [], [], [], [], []
     for seed in range(args.seeds[0], args.seeds[1] + 1):
-        x, y, o = rollout(policy, pre, post, env, seed)
+        x, y, o = record_episode(policy, pre, post, env, seed)
         n = len(x)
         xs.append(x), ys.append(y), observations.append(o)
-        labels += [label_of(env, seed)] * n
+        labels += [task.remembered(env, seed)] * n
         episodes += [seed] * n
         times += range(n)
     env.close()

@@ -4,7 +4,7 @@ block layout, the maze's goal arm; the seed's offsets and start noise are shared
 principal component of the state token x_t and of the history context y_t over time. Where the two
 episodes look alike (aliased moments), x_t cannot tell them apart; if memory works, y_t still can.
 
-    .venv/bin/python benchmarks/representation_figure.py --policy PATH --task put_back --seed 1000 --variants 0 1 \
+    .venv/bin/python -m benchmarks.representation_figure --policy PATH --task put_back --seed 1000 --variants 0 1 \
         --out benchmarks/results/representation_put_back.png
 
 The PCA is fitted on the tokens of both episodes together (one basis per signal). The first component
@@ -20,37 +20,15 @@ from pathlib import Path
 
 import matplotlib
 import numpy as np
-import torch
 from lerobot.policies.factory import make_pre_post_processors
-from memory_choices import TASKS, run_episode
 
+from benchmarks.rollouts import ALIASED, TASKS, record_episode
 from lerobot_chronos.modeling_chronos import ChronosPolicy
 
-ALIASED = 0.01  # largest coordinate difference (m or rad) between two observations called aliased
 RESET_OPTION = {"put_back": "variant", "swap": "variant", "hidden_goal_maze": "goal"}  # reset option naming it
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-
-
-def rollout(policy, pre, post, env, seed: int, options: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(x_t, y_t, raw observation o_t) at every step of one closed-loop episode (``run_episode``), each (T, d)."""
-    tokens, contexts = [], []
-    observe = policy._observe
-
-    def recording_observe(batch):
-        x, y = observe(batch)
-        tokens.append(x[0].clone())
-        contexts.append(y[0].clone())
-        return x, y
-
-    policy._observe = recording_observe
-    try:
-        observations, _ = run_episode(policy, pre, post, env, seed, options)
-    finally:
-        policy._observe = observe
-    raw = np.stack([np.concatenate([o["agent_pos"], o["environment_state"]]) for o in observations[: len(tokens)]])
-    return torch.stack(tokens).numpy(), torch.stack(contexts).numpy(), raw
 
 
 def first_component(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -68,7 +46,7 @@ def episode_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.linalg.norm(a[:n] - b[:n], axis=1) / scale
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", required=True)
     parser.add_argument("--task", choices=sorted(TASKS), required=True)
@@ -76,15 +54,15 @@ def main() -> None:
     parser.add_argument("--variants", type=int, nargs=2, required=True,
                         help="the two values to remember: pad of origin / block layout / goal arm (0-based)")
     parser.add_argument("--out", type=Path, required=True)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
 
     policy = ChronosPolicy.from_pretrained(args.policy)
     if policy.config.image_features:
         raise SystemExit("This figure script rolls out state-only policies.")
     pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
-    env = TASKS[args.task][0]()  # capped at the task's episode length, as lerobot-eval runs it
+    env = TASKS[args.task].make_env()  # capped at the task's episode length, as lerobot-eval runs it
     option = RESET_OPTION[args.task]
-    (xa, ya, oa), (xb, yb, ob) = (rollout(policy, pre, post, env, args.seed, {option: v}) for v in args.variants)
+    (xa, ya, oa), (xb, yb, ob) = (record_episode(policy, pre, post, env, args.seed, {option: v}) for v in args.variants)
     env.close()
 
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)

@@ -5,10 +5,10 @@ lerobot-train and evaluated with lerobot-eval. One (task, policy) pair per call 
 split; each writes benchmarks/results/<task>_<policy>_<steps>steps.json, and --table prints the markdown
 table of all results.
 
-    .venv/bin/python benchmarks/task_success.py --task transfer_cube --policy chronos
-    .venv/bin/python benchmarks/task_success.py --task put_back --policy chronos --steps 5000 --resume
-    .venv/bin/python benchmarks/task_success.py --task put_back --policy chronos --steps 5000 --markovian
-    .venv/bin/python benchmarks/task_success.py --table
+    .venv/bin/python -m benchmarks.task_success --task transfer_cube --policy chronos
+    .venv/bin/python -m benchmarks.task_success --task put_back --policy chronos --steps 5000 --resume
+    .venv/bin/python -m benchmarks.task_success --task put_back --policy chronos --steps 5000 --markovian
+    .venv/bin/python -m benchmarks.task_success --table
 
 --markovian trains Chronos's ablation without history (ChronosConfig.markovian, eq. markov_policy): the same
 network, data and budget with the SSM reset at every step, a Markovian baseline that executes like Chronos.
@@ -25,7 +25,7 @@ Settings changed from LeRobot's defaults, and why:
   entry and would feed raw poses);
 - ACT: lr 1e-4 instead of 1e-5 (1e-5 does not move in a CPU-sized number of steps);
 - Diffusion: DDIM with 10 inference steps and down_dims [128, 256, 512] instead of DDPM with 100 steps
-  and [512, 1024, 2048]: at the defaults one chunk takes over a minute on this CPU (benchmarks/README.md),
+  and [512, 1024, 2048]: at the defaults one chunk takes over a minute on a 2-core CPU (benchmarks/README.md),
   and 50 evaluation episodes would take days.
 """
 
@@ -156,7 +156,7 @@ def table() -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", choices=["transfer_cube", "insertion", "put_back", "swap", "hidden_goal_maze"])
     parser.add_argument("--policy", choices=sorted(POLICIES))
@@ -164,12 +164,12 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--eval-episodes", type=int, default=50)
     parser.add_argument("--eval-seed", type=int, default=1000)
-    parser.add_argument("--work", type=Path, default=Path("outputs/bench_aloha"))
+    parser.add_argument("--work", type=Path, default=Path("outputs/benchmarks"), help="data, checkpoints, logs")
     parser.add_argument("--resume", action="store_true", help="continue the pair's earlier run in --work to --steps")
     parser.add_argument("--imle-samples", type=int, help="Chronos only: IMLE candidates K (default: ChronosConfig.imle_samples)")
     parser.add_argument("--markovian", action="store_true", help="Chronos only: the ablation without history")
     parser.add_argument("--table", action="store_true", help="print the table of committed results and exit")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     if args.table:
         print(table())
         return

@@ -1,0 +1,79 @@
+"""Closed-loop episodes of a trained policy on the memory tasks (put-back, swap, the hidden-goal maze), as
+memory_choices, memory_probe and representation_figure run them: each task's env capped as ``lerobot-eval``
+runs it, what an episode must remember, and the episode loop, optionally recording Chronos's x_t and y_t.
+"""
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import gymnasium as gym
+import numpy as np
+import torch
+from lerobot.envs.utils import preprocess_observation
+
+from lerobot_chronos.modeling_chronos import ChronosPolicy
+from lerobot_chronos.sim.env_configs import GYM_ID, HIDDEN_GOAL_MAZE_GYM_ID
+from lerobot_chronos.sim.hidden_goal_maze.env import GOAL_NAMES
+from lerobot_chronos.sim.memory_tasks import PUT_BACK, SWAP, put_back_origin, put_back_poses, swap_layout, swap_poses
+
+ALIASED = 0.01  # largest coordinate difference (m or rad) between two observations called aliased
+
+
+class MemoryTask(NamedTuple):
+    make_env: Callable[[], gym.Env]
+    remembered: Callable[[gym.Env, int], str]  # what episode `seed` must remember, after env.reset(seed)
+
+
+TASKS = {
+    "put_back": MemoryTask(
+        lambda: gym.make(GYM_ID, task="put_back", max_episode_steps=PUT_BACK.episode_length),
+        lambda env, seed: put_back_origin(put_back_poses(seed)),
+    ),
+    "swap": MemoryTask(
+        lambda: gym.make(GYM_ID, task="swap", max_episode_steps=SWAP.episode_length),
+        lambda env, seed: swap_layout(swap_poses(seed))[0],
+    ),
+    "hidden_goal_maze": MemoryTask(
+        lambda: gym.make(HIDDEN_GOAL_MAZE_GYM_ID),
+        lambda env, seed: GOAL_NAMES[env.unwrapped.goal_arm],
+    ),
+}
+
+
+def run_episode(policy, pre, post, env: gym.Env, seed: int, options: dict | None = None,
+                on_step: Callable[[], None] | None = None) -> tuple[list[dict], bool]:
+    """One closed-loop episode from ``reset(seed, options)`` until the env ends it, with ``torch.manual_seed(seed)``
+    so the policy's own sampling (diffusion noise, IMLE latents) repeats; ``on_step`` is called after every
+    ``select_action``. Returns the observations (the first and one after every step) and whether the episode
+    succeeded at any step, as lerobot-eval counts it."""
+    observation, _ = env.reset(seed=seed, options=options)
+    policy.reset()
+    torch.manual_seed(seed)
+    success, observations = False, [observation]
+    while True:
+        batch = preprocess_observation({k: v[None] for k, v in observation.items()})
+        with torch.inference_mode():
+            action = post(policy.select_action(pre(batch)))
+        if on_step is not None:
+            on_step()
+        observation, _, terminated, truncated, info = env.step(action[0].numpy())
+        observations.append(observation)
+        success = success or bool(info.get("is_success", False))
+        if terminated or truncated:
+            return observations, success
+
+
+def record_episode(policy: ChronosPolicy, pre, post, env: gym.Env, seed: int,
+                   options: dict | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x_t, y_t, raw observation o_t = [joint positions, environment state]) at every control step of one
+    ``run_episode`` of a state-only Chronos policy, each (T, d)."""
+    tokens, contexts = [], []
+
+    def record() -> None:
+        step = policy.last_step
+        tokens.append(step.x[0].clone())
+        contexts.append(step.y[0].clone())
+
+    observations, _ = run_episode(policy, pre, post, env, seed, options, on_step=record)
+    raw = np.stack([np.concatenate([o["agent_pos"], o["environment_state"]]) for o in observations[: len(tokens)]])
+    return torch.stack(tokens).numpy(), torch.stack(contexts).numpy(), raw
