@@ -194,12 +194,12 @@ def main(module: str, title: str, description: str, measurements: list[Measureme
     for m in measurements:
         if problem := m.check(args):
             parser.error(problem)
-    torch.set_num_threads(args.threads)
     if args.render:
         with open(args.render) as f:
             print(report(title, measurements, json.load(f)))
         return
 
+    torch.set_num_threads(args.threads)
     started = time.time()
     results: dict = {
         "machine": machine_info(args.threads),

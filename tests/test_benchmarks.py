@@ -1,0 +1,131 @@
+"""The benchmarks package: every module answers --help, the measurements run at tiny sizes through the same
+driver as the committed runs, a saved run re-renders to its report, and the memory rollouts record x_t and y_t."""
+
+import importlib
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
+
+from benchmarks import breakdown, inference, latency, long_episode, rollouts, training_memory
+from lerobot_chronos.configuration_chronos import ChronosConfig
+from lerobot_chronos.modeling_chronos import ChronosPolicy
+from lerobot_chronos.presets import CPU_PRESET
+
+REPO = Path(__file__).resolve().parents[1]
+RESULTS = REPO / "benchmarks" / "results"
+MODULES = ["inference", "latency", "long_episode", "scan", "training_memory", "breakdown", "task_success",
+           "memory_choices", "memory_probe", "representation_figure", "expert_success"]
+
+
+@pytest.fixture()
+def threads() -> str:
+    """This process's torch thread count, passed to the measurements so that they leave it as it is."""
+    return str(torch.get_num_threads())
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_every_benchmark_module_answers_help(name, capsys):
+    if name == "representation_figure":
+        pytest.importorskip("matplotlib")  # the bench extra
+    module = importlib.import_module(f"benchmarks.{name}")
+    with pytest.raises(SystemExit) as done:
+        module.main(["--help"])
+    assert done.value.code == 0
+    assert capsys.readouterr().out.startswith("usage:")
+
+
+def test_a_module_runs_with_python_m_and_its_json_renders_its_report(tmp_path):
+    out = tmp_path / "scan.json"
+    command = [sys.executable, "-m", "benchmarks.scan", "--scan-length", "16", "--scan-batches", "1", "2",
+               "--scan-repeats", "1", "--out", str(out)]
+    run = subprocess.run(command, cwd=REPO, capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    results = json.loads(out.read_text())
+    assert results["command"].endswith("-m benchmarks.scan " + " ".join(command[3:]))
+    assert [(r["what"], r["batch"]) for r in results["scan"]["rows"]] == [
+        ("SelectiveSSM", 1), ("raw scan", 1), ("SelectiveSSM", 2), ("raw scan", 2)
+    ]
+    assert all(r["max_abs_diff"] < 1e-4 for r in results["scan"]["rows"])  # parallel and loop agree
+    assert results["scan"]["shapes"]["d_model"] == CPU_PRESET["token_dim"]
+    render = subprocess.run([*command[:3], "--render", str(out)], cwd=REPO, capture_output=True, text=True)
+    assert render.returncode == 0 and render.stdout == run.stdout
+
+
+def test_the_committed_inference_report_is_what_its_json_renders(capsys):
+    inference.main(["--render", str(RESULTS / "inference_cpu.json")])
+    assert capsys.readouterr().out == (RESULTS / "inference_cpu.md").read_text()
+
+
+def test_latency_times_generating_and_queued_calls_of_each_candidate(tmp_path, threads):
+    out = tmp_path / "latency.json"
+    latency.main(["--settings", "state", "--skip-diffusion", "--repeats-state", "2", "--te-calls-state", "2",
+                  "--queue-calls", "3", "--latency-threads", threads, "--threads", threads, "--out", str(out)])
+    rows = {r["key"]: r for r in json.loads(out.read_text())["latency"][0]["rows"]}
+    assert set(rows) == set(latency.LABELS) - {"diffusion"}
+    for key, row in rows.items():
+        queue = key.endswith("queue")
+        assert all(len(g) == (1 if queue else 2) for g in row["raw_generating_call_s"])
+        assert all(len(o) == (2 if queue else 0) for o in row["raw_other_call_s"])
+        assert row["per_step_ms"] > 0
+    assert rows["chronos_cpu_te"]["per_step_vs_chronos_cpu_te"] == 1.0
+    assert rows["chronos_paper_te"]["params_m"] > 10 * rows["chronos_cpu_te"]["params_m"]
+
+
+def test_a_queue_block_must_fit_in_one_chunk():
+    with pytest.raises(ValueError, match="must lie within one chunk of 16 steps"):
+        latency.Candidate("chronos_cpu_queue", None, "", cycle=16, calls_per_block=17, repeats=1, threads=[1])
+
+
+def test_long_episode_windows_and_flags(tmp_path, threads, capsys):
+    out = tmp_path / "flat.json"
+    long_episode.main(["--flat-steps", "40", "--flat-window", "5", "--threads", threads, "--out", str(out)])
+    flat = json.loads(out.read_text())["flat"]
+    assert len(flat["raw_s"]) == len(flat["raw_fresh_s"]) == 40
+    assert flat["early_window_t"] == [8, 12] and flat["late_window_t"] == [36, 40]
+    assert len(flat["buckets"]) == 10 and flat["buckets"][-1]["t_to"] == 40
+    with pytest.raises(SystemExit):
+        long_episode.main(["--flat-window", "4"])
+    assert "--flat-window must be odd, got 4" in capsys.readouterr().err
+
+
+def test_training_memory_measures_each_length_in_a_fresh_process(tmp_path, threads):
+    out = tmp_path / "memory.json"
+    training_memory.main(["--mem-lengths", "4", "8", "--train-steps", "2", "--threads", threads, "--out", str(out)])
+    rows = json.loads(out.read_text())["memory"]["rows"]
+    assert [r["length"] for r in rows] == [4, 8]
+    for r in rows:
+        assert r["peak_growth_mb"] >= 0 and len(r["step_s"]) == 2 and math.isfinite(r["loss"])
+
+
+def test_breakdown_times_every_stage_of_select_action():
+    row = breakdown.breakdown_row(with_image=False, size="cpu", calls=3)
+    assert list(row["median_ms"]) == ["tokenizer (x_t)", "SSM step", "condition c_t", "IMLE generator",
+                                      "bridge (5 field evals)", "temporal ensemble", breakdown.REST, "total"]
+    assert row["median_ms"]["total"] > 0
+
+
+def test_record_episode_keeps_the_token_and_context_of_every_control_step():
+    env = rollouts.TASKS["hidden_goal_maze"].make_env()
+    observation, _ = env.reset(seed=0)
+    policy = ChronosPolicy(ChronosConfig(
+        input_features={
+            OBS_STATE: PolicyFeature(type=FeatureType.STATE, shape=observation["agent_pos"].shape),
+            OBS_ENV_STATE: PolicyFeature(type=FeatureType.ENV, shape=observation["environment_state"].shape),
+        },
+        output_features={ACTION: PolicyFeature(type=FeatureType.ACTION, shape=env.action_space.shape)},
+        device="cpu",
+        **CPU_PRESET,
+    )).eval()
+    identity = lambda batch: batch  # noqa: E731  the random policy's units are the env's
+    x, y, o = rollouts.record_episode(policy, identity, identity, env, seed=0)
+    steps = len(rollouts.run_episode(policy, identity, identity, env, seed=0)[0]) - 1
+    assert x.shape == y.shape == (steps, CPU_PRESET["token_dim"]) and o.shape == (steps, 7)
+    assert o[0].tolist() == [*observation["agent_pos"], *observation["environment_state"]]
+    assert abs(x[1:] - x[:-1]).max() > 0 and abs(y - x).max() > 0
