@@ -2,14 +2,15 @@
 inference, state only and state + one 480x640 camera, CPU preset and paper config; with --profile also
 torch.profiler's top operators (CPU preset, state only).
 
-Each timed ``select_action`` call is followed by one call of each stage on its own, through the policy's
-public modules, on the inputs of that control step (``ChronosPolicy.last_step``): the tokenizer, one SSM
-step, the condition, the IMLE generator, the bridge and a temporal ensemble as full as in a long episode.
-'rest' is the call's total minus those stages: input checks, the AR(2) latent and glue.
+The stages are timed inside real calls through Python's monitoring API (PEP 669, ``sys.monitoring``): only
+the stages' functions report their start and return, and nothing of the policy is replaced. 'rest' is the
+call's total minus the stages: input checks, the AR(2) latent and glue.
 
     .venv/bin/python -m benchmarks.breakdown --profile
 """
 
+import inspect
+import sys
 from collections.abc import Callable
 from time import perf_counter
 
@@ -17,63 +18,77 @@ import torch
 from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
 
 from benchmarks import common
-from lerobot_chronos.latent import init_latent
 from lerobot_chronos.modeling_chronos import ChronosPolicy
 
-BACKBONE = "  of which ResNet18"  # inside the tokenizer: not a stage of its own
+INSIDE = "  of which "  # a part of the stage above it, e.g. the image backbone inside the tokenizer
 REST = "rest (input checks, latent AR(2), glue)"
 
 
-def stages(policy: ChronosPolicy, obs: dict[str, torch.Tensor]) -> dict[str, Callable[[], object]]:
-    """Each stage of a temporal-ensembling ``select_action`` call as its own call, on the inputs of the
-    policy's latest control step (alg. inference)."""
-    model, cfg = policy.model, policy.config
-    x, y = policy.last_step  # (1, d) each
-    tokenizer_input = {k: obs[k][:, None] for k in cfg.input_features}  # (1, 1, ...): one step of an episode
-    caches = model.ssm.alloc(1)
-    z = init_latent((1, cfg.chunk_size, cfg.action_feature.shape[0])).z  # (1, H, A)
-    c = model.condition(y, x)  # (1, d_c)
-    q0 = model.generator(z, c)  # (1, H, A)
-    chunk = model.refine(q0, x)  # (1, H, A)
-    ensembler = ACTTemporalEnsembler(cfg.temporal_ensemble_coeff, cfg.chunk_size)
-    for _ in range(cfg.chunk_size):  # as full as after H control steps
-        ensembler.update(chunk)
+def stages(policy: ChronosPolicy) -> dict[str, Callable]:
+    """The functions a temporal-ensembling ``select_action`` call runs once each, in order (alg. inference)."""
+    model = policy.model
     out = {
-        "tokenizer (x_t)": lambda: model.tokenizer(tokenizer_input),
-        "SSM step": lambda: model.ssm.step(x, caches),
-        "condition c_t": lambda: model.condition(y, x),
-        "IMLE generator": lambda: model.generator(z, c),
-        f"bridge ({cfg.bridge_steps} field evals)": lambda: model.refine(q0, x),
-        "temporal ensemble": lambda: ensembler.update(chunk),
+        "tokenizer (x_t)": type(model.tokenizer).forward,
+        "SSM step": type(model.ssm).step,
+        "condition c_t": type(model.condition).forward,
+        "IMLE generator": type(model.generator).forward,
+        f"bridge ({policy.config.bridge_steps} field evals)": type(model).refine,
+        "temporal ensemble": ACTTemporalEnsembler.update,
     }
-    if cfg.image_features:
-        images = torch.cat([obs[k] for k in cfg.image_features])  # (n_cameras, 3, h, w)
-        out[BACKBONE] = lambda: model.tokenizer.backbone(images)
+    if model.tokenizer.backbone is not None:
+        out[f"{INSIDE}the {model.tokenizer.backbone.name} backbone"] = type(model.tokenizer.backbone).forward
     return out
+
+
+class StageTimer:
+    """Wall time spent inside given functions while the ``with`` block runs, through ``sys.monitoring``: the
+    functions' code objects (decorators unwrapped) raise PY_START / PY_RETURN events, nothing else does."""
+
+    def __init__(self, functions: dict[str, Callable]):
+        self.names = {inspect.unwrap(fn).__code__: name for name, fn in functions.items()}
+        self.spent = dict.fromkeys(functions, 0.0)
+        self._started: dict = {}
+
+    def _start(self, code, offset) -> None:
+        self._started[code] = perf_counter()
+
+    def _return(self, code, offset, value) -> None:
+        self.spent[self.names[code]] += perf_counter() - self._started.pop(code)
+
+    def __enter__(self) -> "StageTimer":
+        monitoring = sys.monitoring
+        events = monitoring.events
+        monitoring.use_tool_id(monitoring.PROFILER_ID, "benchmarks.breakdown")
+        monitoring.register_callback(monitoring.PROFILER_ID, events.PY_START, self._start)
+        monitoring.register_callback(monitoring.PROFILER_ID, events.PY_RETURN, self._return)
+        for code in self.names:
+            monitoring.set_local_events(monitoring.PROFILER_ID, code, events.PY_START | events.PY_RETURN)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        monitoring = sys.monitoring
+        for code in self.names:
+            monitoring.set_local_events(monitoring.PROFILER_ID, code, 0)
+        monitoring.register_callback(monitoring.PROFILER_ID, monitoring.events.PY_START, None)
+        monitoring.register_callback(monitoring.PROFILER_ID, monitoring.events.PY_RETURN, None)
+        monitoring.free_tool_id(monitoring.PROFILER_ID)
 
 
 def breakdown_row(with_image: bool, size: str, calls: int) -> dict:
     obs = common.observation(with_image)
     policy = common.make_chronos(with_image, size, queue=False)
+    functions = stages(policy)
     per_call: list[dict[str, float]] = []
     with torch.inference_mode():
         policy.select_action(dict(obs))  # warm-up
         policy.reset()
-        for i in range(calls):
-            start = perf_counter()
-            policy.select_action(dict(obs))
-            total = perf_counter() - start
-            if i == 0:
-                calls_of = stages(policy, obs)
-                for stage in calls_of.values():  # warm-up
-                    stage()
-            times = {}
-            for name, stage in calls_of.items():
+        for _ in range(calls):
+            with StageTimer(functions) as timer:
                 start = perf_counter()
-                stage()
-                times[name] = perf_counter() - start
-            named = sum(t for name, t in times.items() if name != BACKBONE)
-            per_call.append({**times, REST: total - named, "total": total})
+                policy.select_action(dict(obs))
+                total = perf_counter() - start
+            named = sum(t for name, t in timer.spent.items() if not name.startswith(INSIDE))
+            per_call.append({**timer.spent, REST: total - named, "total": total})
     parts = {k: common.to_ms(common.median([c[k] for c in per_call])) for k in per_call[0]}
     return {"setting": "state+image" if with_image else "state", "config": size, "calls": calls, "median_ms": parts}
 

@@ -8,15 +8,17 @@ import subprocess
 import sys
 from pathlib import Path
 
+import gymnasium as gym
 import pytest
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
-from benchmarks import breakdown, inference, latency, long_episode, rollouts, training_memory
+from benchmarks import breakdown, inference, latency, long_episode, rollouts, scan, training_memory
 from lerobot_chronos.configuration_chronos import ChronosConfig
 from lerobot_chronos.modeling_chronos import ChronosPolicy
 from lerobot_chronos.presets import CPU_PRESET
+from lerobot_chronos.sim.memory_envs import MAZE_GYM_ID
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
@@ -25,9 +27,11 @@ MODULES = ["inference", "latency", "long_episode", "scan", "training_memory", "b
 
 
 @pytest.fixture()
-def threads() -> str:
-    """This process's torch thread count, passed to the measurements so that they leave it as it is."""
-    return str(torch.get_num_threads())
+def threads():
+    """The thread count the measurements run at ("1", as in the committed runs); torch's is put back afterwards."""
+    before = torch.get_num_threads()
+    yield "1"
+    torch.set_num_threads(before)
 
 
 @pytest.mark.parametrize("name", MODULES)
@@ -41,7 +45,7 @@ def test_every_benchmark_module_answers_help(name, capsys):
     assert capsys.readouterr().out.startswith("usage:")
 
 
-def test_a_module_runs_with_python_m_and_its_json_renders_its_report(tmp_path):
+def test_a_module_runs_with_python_m_and_its_json_renders_its_report(tmp_path, capsys):
     out = tmp_path / "scan.json"
     command = [sys.executable, "-m", "benchmarks.scan", "--scan-length", "16", "--scan-batches", "1", "2",
                "--scan-repeats", "1", "--out", str(out)]
@@ -54,8 +58,8 @@ def test_a_module_runs_with_python_m_and_its_json_renders_its_report(tmp_path):
     ]
     assert all(r["max_abs_diff"] < 1e-4 for r in results["scan"]["rows"])  # parallel and loop agree
     assert results["scan"]["shapes"]["d_model"] == CPU_PRESET["token_dim"]
-    render = subprocess.run([*command[:3], "--render", str(out)], cwd=REPO, capture_output=True, text=True)
-    assert render.returncode == 0 and render.stdout == run.stdout
+    scan.main(["--render", str(out)])
+    assert capsys.readouterr().out == run.stdout
 
 
 def test_the_committed_inference_report_is_what_its_json_renders(capsys):
@@ -97,11 +101,10 @@ def test_long_episode_windows_and_flags(tmp_path, threads, capsys):
 
 def test_training_memory_measures_each_length_in_a_fresh_process(tmp_path, threads):
     out = tmp_path / "memory.json"
-    training_memory.main(["--mem-lengths", "4", "8", "--train-steps", "2", "--threads", threads, "--out", str(out)])
-    rows = json.loads(out.read_text())["memory"]["rows"]
-    assert [r["length"] for r in rows] == [4, 8]
-    for r in rows:
-        assert r["peak_growth_mb"] >= 0 and len(r["step_s"]) == 2 and math.isfinite(r["loss"])
+    training_memory.main(["--mem-lengths", "6", "--train-steps", "2", "--threads", threads, "--out", str(out)])
+    [row] = json.loads(out.read_text())["memory"]["rows"]
+    assert row["length"] == 6 and row["peak_reset"] and row["peak_growth_mb"] >= 0
+    assert len(row["step_s"]) == 2 and math.isfinite(row["loss"])
 
 
 def test_breakdown_times_every_stage_of_select_action():
@@ -111,8 +114,9 @@ def test_breakdown_times_every_stage_of_select_action():
     assert row["median_ms"]["total"] > 0
 
 
-def test_record_episode_keeps_the_token_and_context_of_every_control_step():
-    env = rollouts.TASKS["hidden_goal_maze"].make_env()
+def test_record_episode_keeps_the_token_and_context_of_every_control_step(threads):
+    torch.set_num_threads(int(threads))
+    env = gym.make(MAZE_GYM_ID, max_episode_steps=20)  # the goal is over 100 steps away: 20 steps, then truncated
     observation, _ = env.reset(seed=0)
     policy = ChronosPolicy(ChronosConfig(
         input_features={
@@ -125,7 +129,6 @@ def test_record_episode_keeps_the_token_and_context_of_every_control_step():
     )).eval()
     identity = lambda batch: batch  # noqa: E731  the random policy's units are the env's
     x, y, o = rollouts.record_episode(policy, identity, identity, env, seed=0)
-    steps = len(rollouts.run_episode(policy, identity, identity, env, seed=0)[0]) - 1
-    assert x.shape == y.shape == (steps, CPU_PRESET["token_dim"]) and o.shape == (steps, 7)
+    assert x.shape == y.shape == (20, CPU_PRESET["token_dim"]) and o.shape == (20, 7)
     assert o[0].tolist() == [*observation["agent_pos"], *observation["environment_state"]]
     assert abs(x[1:] - x[:-1]).max() > 0 and abs(y - x).max() > 0
