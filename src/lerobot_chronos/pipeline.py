@@ -1,4 +1,4 @@
-"""Record -> lerobot-train -> lerobot-eval as subprocesses of the real commands, timed and logged.
+"""Record -> lerobot-train -> lerobot-eval as subprocesses of the real commands, timed, shown live and logged.
 
 Used by ``scripts/demo.py`` (the main job) and ``benchmarks/task_success.py`` (Chronos beside ACT and
 Diffusion Policy on the same data); nothing here re-implements a LeRobot entry point.
