@@ -18,7 +18,7 @@ from benchmarks import breakdown, inference, latency, long_episode, rollouts, sc
 from lerobot_chronos.configuration_chronos import ChronosConfig
 from lerobot_chronos.modeling_chronos import ChronosPolicy
 from lerobot_chronos.presets import CPU_PRESET
-from lerobot_chronos.sim.memory_envs import MAZE_GYM_ID
+from lerobot_chronos.sim.env_configs import HIDDEN_GOAL_MAZE_GYM_ID
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
@@ -116,7 +116,7 @@ def test_breakdown_times_every_stage_of_select_action():
 
 def test_record_episode_keeps_the_token_and_context_of_every_control_step(threads):
     torch.set_num_threads(int(threads))
-    env = gym.make(MAZE_GYM_ID, max_episode_steps=20)  # the goal is over 100 steps away: 20 steps, then truncated
+    env = gym.make(HIDDEN_GOAL_MAZE_GYM_ID, max_episode_steps=20)  # the goal is over 100 steps away: 20 steps, then truncated
     observation, _ = env.reset(seed=0)
     policy = ChronosPolicy(ChronosConfig(
         input_features={

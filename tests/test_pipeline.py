@@ -14,7 +14,7 @@ from lerobot.envs.configs import EnvConfig
 
 from lerobot_chronos.pipeline import MAZE_TASK, episode_length, eval_command, record_command, run_stage
 from lerobot_chronos.sim.env_configs import ChronosAlohaEnvConfig
-from lerobot_chronos.sim.env_configs import ChronosMazeEnvConfig
+from lerobot_chronos.sim.env_configs import HiddenGoalMazeEnvConfig
 
 
 @dataclass
@@ -27,8 +27,8 @@ class _EvalEnv:
     [
         ("insertion", [], ChronosAlohaEnvConfig, None),
         ("swap", ["top"], ChronosAlohaEnvConfig, (240, 320)),
-        (MAZE_TASK, [], ChronosMazeEnvConfig, None),
-        (MAZE_TASK, ["top"], ChronosMazeEnvConfig, (240, 240)),
+        (MAZE_TASK, [], HiddenGoalMazeEnvConfig, None),
+        (MAZE_TASK, ["top"], HiddenGoalMazeEnvConfig, (240, 240)),
     ],
 )
 def test_eval_command_selects_the_task_env(task, cameras, config_class, image_size):

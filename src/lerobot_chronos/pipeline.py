@@ -47,9 +47,9 @@ def episode_length(task: str) -> int:
 
 
 def record_command(task: str, root: Path, repo_id: str, episodes: int, cameras: list[str]) -> list[str]:
-    """``lerobot-chronos-record`` for the ALOHA tasks, ``lerobot-chronos-record-maze`` for the maze."""
+    """``lerobot-chronos-record`` for the ALOHA tasks, ``lerobot-chronos-record-hidden-goal-maze`` for the maze."""
     if task == MAZE_TASK:
-        cmd = [str(BIN / "lerobot-chronos-record-maze")]
+        cmd = [str(BIN / "lerobot-chronos-record-hidden-goal-maze")]
         image_size = ["240", "240"]
     else:
         cmd = [str(BIN / "lerobot-chronos-record"), "--task", task]
@@ -73,7 +73,7 @@ def eval_command(checkpoint: Path, task: str, cameras: list[str], out: Path, epi
                  seed: int) -> list[str]:
     """``lerobot-eval`` on this package's env config of ``task``, images at the recorder's size."""
     if task == MAZE_TASK:
-        env = ["--env.type=chronos_maze"]
+        env = ["--env.type=hidden_goal_maze"]
         image_size = [] if not cameras else ["--env.observation_height=240", "--env.observation_width=240"]
     else:
         env = ["--env.type=chronos_aloha", f"--env.task={task}", "--env.visualization_height=240",
