@@ -1,4 +1,4 @@
-"""Success rate of the scripted experts over a range of seeds (the figures quoted in README.md).
+"""Success rate of the scripted experts over a range of seeds (the figures quoted in docs/results.md).
 
     .venv/bin/python -m benchmarks.expert_success --task put_back --seeds 100
     .venv/bin/python -m benchmarks.expert_success --task hidden_goal_maze --seeds 200
