@@ -2,10 +2,16 @@
 lerobot-train, evaluate it with lerobot-eval, report. Every stage runs the real command.
 
     .venv/bin/python scripts/demo.py                      # state-only transfer-cube (the default)
+    .venv/bin/python scripts/demo.py --cameras top        # from pixels: camera + joints, no object poses
     .venv/bin/python scripts/demo.py --task insertion --episodes 50 --steps 20000 --cameras top
 
+With ``--cameras``, the demonstrations are recorded as LeRobot's hub ALOHA datasets are (AV1 video, no object
+poses; 240x320 here), the frozen backbone's features are cached once (``lerobot-chronos-cache-features``), Chronos
+trains on the cache and is evaluated on the env's rendered images.
+
 Each stage's output (LeRobot's own log and progress lines) is shown as it runs and kept in its log.
-Outputs go to --output (default outputs/demo): data/, train/, eval/, the stage logs and report.json.
+Outputs go to --output (default outputs/demo): data/, cache/ (with cameras), train/, eval/, the stage logs and
+report.json.
 """
 
 import argparse
@@ -14,7 +20,14 @@ import shutil
 import sys
 from pathlib import Path
 
-from lerobot_chronos.pipeline import eval_command, record_command, run_stage, success_rate, train_command
+from lerobot_chronos.pipeline import (
+    cache_command,
+    eval_command,
+    record_command,
+    run_stage,
+    success_rate,
+    train_command,
+)
 from lerobot_chronos.presets import CPU_PRESET
 
 
@@ -43,12 +56,16 @@ def main() -> None:
     if args.cameras:
         flags["pretrained_backbone_weights"] = "null"  # offline: no ImageNet download
 
-    seconds = {
-        "record": run_stage("record", record_command(args.task, data, repo_id, args.episodes, args.cameras),
-                            args.output / "record.log"),
-        "train": run_stage("train", train_command("chronos", flags, repo_id, data, train, args.steps, args.batch_size),
-                           args.output / "train.log"),
-    }
+    record = record_command(args.task, data, repo_id, args.episodes, args.cameras, hub_format=bool(args.cameras))
+    seconds = {"record": run_stage("record", record, args.output / "record.log")}
+    if args.cameras:  # train on the frozen-feature cache, a derived copy of the recording
+        cache = args.output / "cache"
+        seconds["cache"] = run_stage("cache", cache_command(repo_id, data, cache), args.output / "cache.log")
+        data, repo_id = cache, f"{repo_id}_image_features"
+    seconds["train"] = run_stage(
+        "train", train_command("chronos", flags, repo_id, data, train, args.steps, args.batch_size),
+        args.output / "train.log",
+    )
     checkpoint = train / "checkpoints" / "last" / "pretrained_model"
     seconds["eval"] = run_stage(
         "eval",

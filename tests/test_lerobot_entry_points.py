@@ -51,6 +51,13 @@ def trained_checkpoint(reach_dataset_root, tmp_path_factory) -> tuple[Path, str]
     return output_dir / "checkpoints" / "last" / "pretrained_model", result.stdout + result.stderr
 
 
+def test_training_cost_benchmark_reads_each_logged_step_of_lerobot_train(trained_checkpoint):
+    from benchmarks.training_cost import STEP_LINE
+
+    steps = [(int(step), float(update) + float(data)) for step, update, data in STEP_LINE.findall(trained_checkpoint[1])]
+    assert [s for s, _ in steps] == list(range(5, 61, 5)) and all(t > 0 for _, t in steps)
+
+
 def test_lerobot_train_loss_falls_and_writes_a_checkpoint(trained_checkpoint):
     checkpoint, log = trained_checkpoint
     losses = [float(x) for x in re.findall(r"step:\d+ .*? loss:([0-9.]+)", log)]

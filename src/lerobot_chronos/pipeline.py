@@ -46,8 +46,11 @@ def episode_length(task: str) -> int:
     return hidden_goal.EPISODE_LENGTH if task == MAZE_TASK else get_task(task).episode_length
 
 
-def record_command(task: str, root: Path, repo_id: str, episodes: int, cameras: list[str]) -> list[str]:
-    """``lerobot-chronos-record`` for the ALOHA tasks, ``lerobot-chronos-record-hidden-goal-maze`` for the maze."""
+def record_command(
+    task: str, root: Path, repo_id: str, episodes: int, cameras: list[str], hub_format: bool = False
+) -> list[str]:
+    """``lerobot-chronos-record`` for the ALOHA tasks, ``lerobot-chronos-record-hidden-goal-maze`` for the maze.
+    ``hub_format``: cameras as AV1 video and no object poses, as LeRobot's hub ALOHA datasets (ALOHA tasks only)."""
     if task == MAZE_TASK:
         cmd = [str(BIN / "lerobot-chronos-record-hidden-goal-maze")]
         image_size = ["240", "240"]
@@ -57,7 +60,18 @@ def record_command(task: str, root: Path, repo_id: str, episodes: int, cameras: 
     cmd += ["--root", str(root), "--repo-id", repo_id, "--num-episodes", str(episodes)]
     if cameras:
         cmd += ["--cameras", *cameras, "--image-size", *image_size]
+    if hub_format:
+        if task == MAZE_TASK or not cameras:
+            raise ValueError("The hub format is a camera recording of an ALOHA task.")
+        cmd += ["--video", "--no-environment-state"]
     return cmd
+
+
+def cache_command(repo_id: str, root: Path, out: Path) -> list[str]:
+    """``lerobot-chronos-cache-features``: the frozen backbone's features of every frame (random init, the policy's
+    default input size), written as a derived copy of the dataset at ``out``."""
+    return [str(BIN / "lerobot-chronos-cache-features"), "--repo-id", repo_id, "--root", str(root),
+            "--output-root", str(out)]
 
 
 def train_command(policy_type: str, policy_flags: dict, repo_id: str, root: Path, out: Path, steps: int,

@@ -14,10 +14,7 @@ import argparse
 import contextlib
 import json
 import logging
-import os
-import shutil
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -26,6 +23,8 @@ from pathlib import Path
 import datasets
 from lerobot.datasets import LeRobotDataset
 from tqdm import tqdm
+
+from lerobot_chronos.staging import staged_directory
 
 logger = logging.getLogger(__name__)
 
@@ -113,55 +112,49 @@ def record_episodes(
         )
     videos = any(f["dtype"] == "video" for f in features.values())
     has_images = videos or any(f["dtype"] == "image" for f in features.values())
-    root.parent.mkdir(parents=True, exist_ok=True)
-    holder = Path(tempfile.mkdtemp(prefix=f".{root.name}.partial-", dir=root.parent))
-    staging = holder / root.name
     dataset, completed = None, False
     kept, failed, num_frames = [], [], 0
     start = time.perf_counter()
-    try:
-        dataset = LeRobotDataset.create(
-            repo_id=repo_id,
-            fps=fps,
-            features=features,
-            root=staging,
-            robot_type=robot_type,
-            use_videos=videos,
-            image_writer_threads=4 if has_images else 0,
-        )
-        seed = start_seed
-        with tqdm(total=num_episodes, desc=f"recording {task}", unit="episode", disable=not progress) as bar:
-            while len(kept) < num_episodes:
-                if len(kept) + len(failed) >= max_attempts:
-                    raise RuntimeError(
-                        f"Only {len(kept)} of {num_episodes} episodes succeeded in {max_attempts} seeds "
-                        f"({start_seed}-{seed - 1}); raise --max-attempts or check the task's script."
-                    )
-                frames = episode_frames(seed)
-                if frames is None:
-                    failed.append(seed)
-                else:
-                    for frame in frames:
-                        dataset.add_frame(frame)
-                        num_frames += 1
-                    dataset.save_episode()
-                    kept.append(seed)
-                    bar.update(1)
-                bar.set_postfix(seed=seed, failed=len(failed))
-                seed += 1
-        dataset.finalize()
-        (staging / SIDECAR).write_text(json.dumps(sidecar(kept, failed), indent=2) + "\n")
-        _remove_empty_dirs(staging / "images")  # PNGs are in the parquet files or encoded into videos by now
-        _move_into_place(staging, root, overwrite)
-        completed = True
-    finally:
+    with staged_directory(root, overwrite) as staging:
         try:
+            dataset = LeRobotDataset.create(
+                repo_id=repo_id,
+                fps=fps,
+                features=features,
+                root=staging,
+                robot_type=robot_type,
+                use_videos=videos,
+                image_writer_threads=4 if has_images else 0,
+            )
+            seed = start_seed
+            with tqdm(total=num_episodes, desc=f"recording {task}", unit="episode", disable=not progress) as bar:
+                while len(kept) < num_episodes:
+                    if len(kept) + len(failed) >= max_attempts:
+                        raise RuntimeError(
+                            f"Only {len(kept)} of {num_episodes} episodes succeeded in {max_attempts} seeds "
+                            f"({start_seed}-{seed - 1}); raise --max-attempts or check the task's script."
+                        )
+                    frames = episode_frames(seed)
+                    if frames is None:
+                        failed.append(seed)
+                    else:
+                        for frame in frames:
+                            dataset.add_frame(frame)
+                            num_frames += 1
+                        dataset.save_episode()
+                        kept.append(seed)
+                        bar.update(1)
+                    bar.set_postfix(seed=seed, failed=len(failed))
+                    seed += 1
+            dataset.finalize()
+            (staging / SIDECAR).write_text(json.dumps(sidecar(kept, failed), indent=2) + "\n")
+            _remove_empty_dirs(staging / "images")  # PNGs are in the parquet files or encoded into videos by now
+            completed = True
+        finally:
             if not completed:
                 logger.warning("Recording did not complete; %s was not written.", root)
                 if dataset is not None:
-                    dataset.finalize()  # stops the image writer threads; their files are discarded below
-        finally:
-            shutil.rmtree(holder, ignore_errors=True)
+                    dataset.finalize()  # stops the image writer threads; their files are discarded with staging
     return RecordSummary(
         root=str(root),
         repo_id=repo_id,
@@ -215,15 +208,6 @@ def _remove_empty_dirs(folder: Path) -> None:
             sub.rmdir()
     if not any(folder.iterdir()):
         folder.rmdir()
-
-
-def _move_into_place(staging: Path, root: Path, overwrite: bool) -> None:
-    if root.exists():
-        if not overwrite:  # appeared while recording
-            raise FileExistsError(f"{root} appeared while recording; the new dataset was discarded.")
-        old = staging.parent / f"{root.name}.replaced"
-        os.replace(root, old)
-    os.replace(staging, root)
 
 
 @contextlib.contextmanager
