@@ -50,6 +50,14 @@ def test_record_command_runs_the_task_recorder(task, tmp_path):
     assert LeRobotDataset("local/test", root=root).num_episodes == 1
 
 
+def test_hub_format_record_command_is_the_hub_layout_and_needs_an_aloha_camera():
+    command = record_command("transfer_cube", Path("d"), "local/x", 2, ["top"], hub_format=True)
+    assert command[command.index("--cameras") + 1] == "top" and command[-2:] == ["--video", "--no-environment-state"]
+    for task, cameras in [("transfer_cube", []), (MAZE_TASK, ["top"])]:
+        with pytest.raises(ValueError, match="camera recording of an ALOHA task"):
+            record_command(task, Path("d"), "local/x", 2, cameras, hub_format=True)
+
+
 class _SignallingStdout(io.StringIO):
     """A terminal stand-in that creates ``flag`` as soon as it is shown the line ``first``."""
 
