@@ -8,7 +8,14 @@ table of all results.
     .venv/bin/python -m benchmarks.task_success --task transfer_cube --policy chronos
     .venv/bin/python -m benchmarks.task_success --task put_back --policy chronos --steps 5000 --resume
     .venv/bin/python -m benchmarks.task_success --task put_back --policy chronos --steps 5000 --markovian
+    .venv/bin/python -m benchmarks.task_success --task transfer_cube --policy chronos --cameras top --steps 2000
     .venv/bin/python -m benchmarks.task_success --table
+
+--cameras top is LeRobot's camera setting instead of state only: demonstrations recorded as the hub datasets are
+(top camera as AV1 video at 480x640 with gym-aloha's stock rendering, the joints, no object poses), Chronos
+trained on the frozen-feature cache of that recording (lerobot-chronos-cache-features; its one-time cost is
+reported), ACT on the video itself, both backbones randomly initialised (offline: nothing pretrained), and both
+evaluated from pixels on LeRobot's stock gym-aloha env (--env.type=aloha). Rows are named <policy>-top.
 
 --markovian trains Chronos's ablation without history (ChronosConfig.markovian, eq. markov_policy): the same
 network, data and budget with the SSM reset at every step, a Markovian baseline that executes like Chronos.
@@ -38,6 +45,8 @@ import torch
 
 from lerobot_chronos.pipeline import (
     BIN,
+    STOCK_ALOHA_TASKS,
+    cache_command,
     episode_length,
     eval_command,
     record_command,
@@ -83,27 +92,38 @@ def trained_steps(train_dir: Path) -> int:
     return json.loads(state.read_text())["step"]
 
 
-def run_name(policy: str, imle_samples: int | None, markovian: bool) -> str:
-    """The pair's name in file names and the table: the policy, ``-k<K>`` for another IMLE K, ``-markovian``."""
-    return policy + ("" if imle_samples is None else f"-k{imle_samples}") + ("-markovian" if markovian else "")
+def run_name(policy: str, imle_samples: int | None, markovian: bool, cameras: list[str] = ()) -> str:
+    """The pair's name in file names and the table: the policy, ``-k<K>`` for another IMLE K, ``-markovian``,
+    ``-<camera>`` from pixels."""
+    return (policy + ("" if imle_samples is None else f"-k{imle_samples}") + ("-markovian" if markovian else "")
+            + "".join(f"-{c}" for c in cameras))
 
 
 def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, eval_seed: int, work: Path,
-        resume: bool, imle_samples: int | None = None, markovian: bool = False) -> dict:
-    data = work / f"data_{task}_{episodes}"
-    repo_id = f"local/{task}_scripted"
+        resume: bool, imle_samples: int | None = None, markovian: bool = False, cameras: list[str] = ()) -> dict:
+    suffix = "".join(f"_{c}" for c in cameras)
+    data, repo_id = work / f"data_{task}_{episodes}{suffix}", f"local/{task}_scripted{suffix}"
     work.mkdir(parents=True, exist_ok=True)
-    record_seconds = None
+    record_seconds = cache_seconds = None
     if not (data / "meta" / "info.json").exists():
-        record_seconds = run_stage("record", record_command(task, data, repo_id, episodes, []), work / f"record_{task}.log")
+        record = record_command(task, data, repo_id, episodes, list(cameras), hub_format=bool(cameras),
+                                stock_render=bool(cameras))
+        record_seconds = run_stage("record", record, work / f"record_{task}{suffix}.log")
     flags, batch_size = POLICIES[policy]
+    if cameras:  # random frozen backbones for both policies: nothing pretrained can be downloaded here
+        flags = {**flags, "pretrained_backbone_weights": "null"}
+    if cameras and policy == "chronos":  # Chronos trains on the frozen-feature cache of the recording
+        cache = work / f"cache_{task}_{episodes}{suffix}"
+        if not (cache / "meta" / "info.json").exists():
+            cache_seconds = run_stage("cache", cache_command(repo_id, data, cache), work / f"cache_{task}{suffix}.log")
+        data, repo_id = cache, f"{repo_id}_image_features"
     if policy == "chronos":  # the episode window matches the task's episode length
         flags = {**flags, "max_episode_length": episode_length(task)}
         if imle_samples is not None:
             flags["imle_samples"] = imle_samples
         if markovian:
             flags["markovian"] = True
-    name = run_name(policy, imle_samples, markovian)
+    name = run_name(policy, imle_samples, markovian, cameras)
     train_dir, eval_dir = work / f"train_{task}_{name}", work / f"eval_{task}_{name}_{steps}steps"
     for d in [eval_dir] if resume else [train_dir, eval_dir]:
         if d.exists():
@@ -122,12 +142,17 @@ def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, e
         command = train_command(policy, flags, repo_id, data, train_dir, steps, batch_size)
     train_seconds = earlier_seconds + run_stage("train", command, work / f"train_{task}_{name}_{steps}steps.log")
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
-    eval_seconds = run_stage("eval", eval_command(checkpoint, task, [], eval_dir, eval_episodes, 10, eval_seed),
-                             work / f"eval_{task}_{name}.log")
+    evaluate = eval_command(checkpoint, task, [], eval_dir, eval_episodes, 10, eval_seed, stock_env=bool(cameras))
+    eval_seconds = run_stage("eval", evaluate, work / f"eval_{task}_{name}.log")
+    observations = "observation.state + observation.environment_state"
+    if cameras:
+        observations = (" + ".join(f"observation.images.{c}" for c in cameras)
+                        + " (480x640 AV1 video, gym-aloha's stock rendering) + observation.state; evaluated on "
+                        + f"--env.type=aloha --env.task={STOCK_ALOHA_TASKS[task]}")
     return {
         "task": task,
         "policy": name,
-        "observations": "observation.state + observation.environment_state",
+        "observations": observations,
         "demonstrations": episodes,
         "demonstration_seeds": f"the first {episodes} successful seeds from 0",
         "train_steps": steps,
@@ -137,7 +162,8 @@ def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, e
         "eval_episodes": eval_episodes,
         "eval_seeds": [eval_seed, eval_seed + eval_episodes - 1],
         "success_percent": success_rate(eval_dir),
-        "seconds": {"record": record_seconds, "train": round(train_seconds), "eval": round(eval_seconds)},
+        "seconds": {"record": record_seconds, "cache": cache_seconds, "train": round(train_seconds),
+                    "eval": round(eval_seconds)},
         "machine": machine(),
     }
 
@@ -168,6 +194,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--resume", action="store_true", help="continue the pair's earlier run in --work to --steps")
     parser.add_argument("--imle-samples", type=int, help="Chronos only: IMLE candidates K (default: ChronosConfig.imle_samples)")
     parser.add_argument("--markovian", action="store_true", help="Chronos only: the ablation without history")
+    parser.add_argument("--cameras", nargs="+", choices=["top"], default=[],
+                        help="from pixels on LeRobot's camera setting (transfer_cube and insertion; chronos and act)")
     parser.add_argument("--table", action="store_true", help="print the table of committed results and exit")
     args = parser.parse_args(argv)
     if args.table:
@@ -179,8 +207,10 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--imle-samples is a positive number of IMLE candidates, for --policy chronos only")
     if args.markovian and args.policy != "chronos":
         parser.error("--markovian is Chronos's ablation without history, for --policy chronos only")
+    if args.cameras and (args.task not in STOCK_ALOHA_TASKS or args.policy not in ("chronos", "act")):
+        parser.error(f"--cameras runs {sorted(STOCK_ALOHA_TASKS)} with --policy chronos or act")
     result = run(args.task, args.policy, args.episodes, args.steps, args.eval_episodes, args.eval_seed, args.work,
-                 args.resume, args.imle_samples, args.markovian)
+                 args.resume, args.imle_samples, args.markovian, args.cameras)
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.task}_{result['policy']}_{args.steps}steps.json").write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2))

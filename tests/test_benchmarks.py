@@ -132,3 +132,12 @@ def test_record_episode_keeps_the_token_and_context_of_every_control_step(thread
     assert x.shape == y.shape == (20, CPU_PRESET["token_dim"]) and o.shape == (20, 7)
     assert o[0].tolist() == [*observation["agent_pos"], *observation["environment_state"]]
     assert abs(x[1:] - x[:-1]).max() > 0 and abs(y - x).max() > 0
+
+
+@pytest.mark.parametrize(("task", "policy"), [("put_back", "chronos"), ("transfer_cube", "diffusion")])
+def test_task_success_from_pixels_is_refused_where_it_has_no_stock_env_or_policy(task, policy, capsys):
+    from benchmarks import task_success
+
+    with pytest.raises(SystemExit) as done:
+        task_success.main(["--task", task, "--policy", policy, "--cameras", "top"])
+    assert done.value.code == 2 and "--cameras runs ['insertion', 'transfer_cube']" in capsys.readouterr().err

@@ -10,7 +10,7 @@ from pathlib import Path
 import draccus
 import pytest
 from lerobot.datasets import LeRobotDataset
-from lerobot.envs.configs import EnvConfig
+from lerobot.envs.configs import AlohaEnv, EnvConfig
 
 from lerobot_chronos.pipeline import MAZE_TASK, episode_length, eval_command, record_command, run_stage
 from lerobot_chronos.sim.env_configs import ChronosAlohaEnvConfig
@@ -50,9 +50,19 @@ def test_record_command_runs_the_task_recorder(task, tmp_path):
     assert LeRobotDataset("local/test", root=root).num_episodes == 1
 
 
+@pytest.mark.parametrize(("task", "gym_id"), [("transfer_cube", "AlohaTransferCube-v0"), ("insertion", "AlohaInsertion-v0")])
+def test_stock_eval_command_is_lerobots_own_gym_aloha_env(task, gym_id):
+    command = eval_command(Path("ckpt"), task, [], Path("out"), episodes=2, batch_size=1, seed=0, stock_env=True)
+    env = draccus.parse(config_class=_EvalEnv, args=[a for a in command if a.startswith("--env.")]).env
+    assert type(env) is AlohaEnv and env.task == gym_id and env.obs_type == "pixels_agent_pos"
+    assert env.episode_length == episode_length(task)
+
+
 def test_hub_format_record_command_is_the_hub_layout_and_needs_an_aloha_camera():
     command = record_command("transfer_cube", Path("d"), "local/x", 2, ["top"], hub_format=True)
     assert command[command.index("--cameras") + 1] == "top" and command[-2:] == ["--video", "--no-environment-state"]
+    stock = record_command("transfer_cube", Path("d"), "local/x", 2, ["top"], hub_format=True, stock_render=True)
+    assert stock[stock.index("--image-size") + 1 :][:4] == ["480", "640", "--render-quality", "stock"]
     for task, cameras in [("transfer_cube", []), (MAZE_TASK, ["top"])]:
         with pytest.raises(ValueError, match="camera recording of an ALOHA task"):
             record_command(task, Path("d"), "local/x", 2, cameras, hub_format=True)

@@ -46,17 +46,28 @@ def episode_length(task: str) -> int:
     return hidden_goal.EPISODE_LENGTH if task == MAZE_TASK else get_task(task).episode_length
 
 
+# LeRobot's stock gym-aloha env of each precision task (``lerobot-eval --env.type=aloha``).
+STOCK_ALOHA_TASKS = {"transfer_cube": "AlohaTransferCube-v0", "insertion": "AlohaInsertion-v0"}
+
+
 def record_command(
-    task: str, root: Path, repo_id: str, episodes: int, cameras: list[str], hub_format: bool = False
+    task: str,
+    root: Path,
+    repo_id: str,
+    episodes: int,
+    cameras: list[str],
+    hub_format: bool = False,
+    stock_render: bool = False,
 ) -> list[str]:
     """``lerobot-chronos-record`` for the ALOHA tasks, ``lerobot-chronos-record-hidden-goal-maze`` for the maze.
-    ``hub_format``: cameras as AV1 video and no object poses, as LeRobot's hub ALOHA datasets (ALOHA tasks only)."""
+    ``hub_format``: cameras as AV1 video and no object poses, as LeRobot's hub ALOHA datasets (ALOHA tasks only);
+    ``stock_render``: the images gym-aloha renders (480x640, stock quality) instead of 240x320 at fast quality."""
     if task == MAZE_TASK:
         cmd = [str(BIN / "lerobot-chronos-record-hidden-goal-maze")]
         image_size = ["240", "240"]
     else:
         cmd = [str(BIN / "lerobot-chronos-record"), "--task", task]
-        image_size = ["240", "320"]
+        image_size = ["480", "640", "--render-quality", "stock"] if stock_render else ["240", "320"]
     cmd += ["--root", str(root), "--repo-id", repo_id, "--num-episodes", str(episodes)]
     if cameras:
         cmd += ["--cameras", *cameras, "--image-size", *image_size]
@@ -84,8 +95,13 @@ def train_command(policy_type: str, policy_flags: dict, repo_id: str, root: Path
 
 
 def eval_command(checkpoint: Path, task: str, cameras: list[str], out: Path, episodes: int, batch_size: int,
-                 seed: int) -> list[str]:
-    """``lerobot-eval`` on this package's env config of ``task``, images at the recorder's size."""
+                 seed: int, stock_env: bool = False) -> list[str]:
+    """``lerobot-eval`` on this package's env config of ``task``, images at the recorder's size; ``stock_env``:
+    on LeRobot's own gym-aloha env (top camera at 480x640 and the joints) instead."""
+    if stock_env:
+        env = ["--env.type=aloha", f"--env.task={STOCK_ALOHA_TASKS[task]}", f"--env.episode_length={episode_length(task)}"]
+        return [str(BIN / "lerobot-eval"), f"--policy.path={checkpoint}", *env, f"--eval.n_episodes={episodes}",
+                f"--eval.batch_size={batch_size}", f"--seed={seed}", f"--output_dir={out}", "--policy.device=cpu"]
     if task == MAZE_TASK:
         env = ["--env.type=hidden_goal_maze"]
         image_size = [] if not cameras else ["--env.observation_height=240", "--env.observation_width=240"]
