@@ -176,7 +176,9 @@ class ChronosConfig(PreTrainedConfig):
                 f"ssm_head_dim ({self.ssm_head_dim})."
             )
         if len(self.backbone_image_size) != 2 or any(not isinstance(d, int) or d < 1 for d in self.backbone_image_size):
-            raise ValueError(f"`backbone_image_size` must be two positive ints (h, w), got {self.backbone_image_size!r}.")
+            raise ValueError(
+                f"`backbone_image_size` must be two positive ints (h, w), got {self.backbone_image_size!r}."
+            )
         if self.vision_backbone == "dinov2_vits14":
             if any(d % 14 for d in self.backbone_image_size):
                 raise ValueError(
@@ -185,8 +187,8 @@ class ChronosConfig(PreTrainedConfig):
                 )
             if self.pretrained_backbone_weights not in (None, "DEFAULT"):
                 raise ValueError(
-                    "`pretrained_backbone_weights` of dinov2_vits14 is 'DEFAULT' (timm's LVD-142M weights) or null, got "
-                    f"{self.pretrained_backbone_weights!r}."
+                    "`pretrained_backbone_weights` of dinov2_vits14 is 'DEFAULT' (timm's LVD-142M weights) or null, "
+                    f"got {self.pretrained_backbone_weights!r}."
                 )
         if not self.pointnet_dims or any(d < 1 for d in self.pointnet_dims):
             raise ValueError(f"`pointnet_dims` must be positive widths, got {self.pointnet_dims!r}.")

@@ -89,7 +89,8 @@ class FeatureCache:
 
     def camera_features(self) -> dict[str, PolicyFeature]:
         """The cached cameras as the VISUAL input features the policy deploys with."""
-        return {key: PolicyFeature(type=FeatureType.VISUAL, shape=shape) for key, shape in self.manifest.cameras.items()}
+        cameras = self.manifest.cameras
+        return {key: PolicyFeature(type=FeatureType.VISUAL, shape=shape) for key, shape in cameras.items()}
 
     def check(self, config, dataset_meta) -> None:
         """Refuse a cache made for another backbone, weights, image size or dataset, naming the fix."""
@@ -102,7 +103,8 @@ class FeatureCache:
                 f"weights={m.pretrained_backbone_weights}, image size={list(m.backbone_image_size)}, but the policy "
                 f"config asks for backbone={asked[0]}, weights={asked[1]}, image size={list(asked[2])}. Train with "
                 f"--policy.vision_backbone={m.backbone} --policy.pretrained_backbone_weights="
-                f"{m.pretrained_backbone_weights or 'null'} --policy.backbone_image_size='{list(m.backbone_image_size)}'"
+                f"{m.pretrained_backbone_weights or 'null'} "
+                f"--policy.backbone_image_size='{list(m.backbone_image_size)}'"
                 f", or rebuild the cache with {CACHE_COMMAND} and the config's settings."
             )
         starts, lengths = _episode_layout(dataset_meta)
@@ -185,7 +187,9 @@ def build_feature_cache(
         for key in cameras:
             images = batch[key]  # (n, 3, H, W) float in [0, 1]
             if images.dim() != 4 or images.shape[1] != 3 or not images.is_floating_point():
-                raise ValueError(f"`{key}` frames must be (3, H, W) float images, got {tuple(images.shape[1:])} {images.dtype}.")
+                raise ValueError(
+                    f"`{key}` frames must be (3, H, W) float images, got {tuple(images.shape[1:])} {images.dtype}."
+                )
             features[key][index] = encoder(images).to(torch.float16)
         filled[index] = True
         if i % 20 == 0:
@@ -232,7 +236,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repo-id", required=True, help="the camera dataset (e.g. local/aloha_transfer_cube_top)")
     parser.add_argument("--root", type=Path, default=None, help="its local root (default: LeRobot's cache)")
     parser.add_argument("--output-root", type=Path, required=True, help="where the derived copy is written")
-    parser.add_argument("--output-repo-id", default=None, help="repo id of the copy (default: <repo-id>_image_features)")
+    parser.add_argument(
+        "--output-repo-id", default=None, help="repo id of the copy (default: <repo-id>_image_features)"
+    )
     parser.add_argument("--backbone", default="resnet18", choices=sorted(BACKBONE_FEATURE_DIMS))
     parser.add_argument(
         "--pretrained-backbone-weights", default=None,
@@ -257,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
     size = "x".join(map(str, manifest.backbone_image_size))
     weights = manifest.pretrained_backbone_weights or "random"
     print(
-        f"cached {manifest.total_frames} frames of {list(manifest.cameras)} with {manifest.backbone} ({weights} weights, "
-        f"{size}) into {args.output_root}; train with --dataset.root={args.output_root}"
+        f"cached {manifest.total_frames} frames of {list(manifest.cameras)} with {manifest.backbone} "
+        f"({weights} weights, {size}) into {args.output_root}; train with --dataset.root={args.output_root}"
     )
     return 0

@@ -230,7 +230,8 @@ class ChronosPolicy(PreTrainedPolicy):
             config.input_features = {**self.feature_cache.camera_features(), **config.input_features}
         config.validate_features()
         weights_supplied = backbone_from_checkpoint or self.feature_cache is not None
-        self.model = ChronosModel(config, backbone_weights=None if weights_supplied else config.pretrained_backbone_weights)
+        backbone_weights = None if weights_supplied else config.pretrained_backbone_weights
+        self.model = ChronosModel(config, backbone_weights=backbone_weights)
         if self.feature_cache is not None:
             self.feature_cache.load_backbone(self.model.tokenizer.backbone)
         self.reset()
@@ -264,9 +265,8 @@ class ChronosPolicy(PreTrainedPolicy):
             if "episode_index" not in batch:
                 raise KeyError("Training on a feature cache needs the dataset's `episode_index` in the batch.")
             episodes = batch["episode_index"].reshape(-1).cpu()  # (B,)
-            image_features = {
-                k: v.to(actions.device) for k, v in self.feature_cache.episode_features(episodes, valid.shape[1]).items()
-            }
+            cached_features = self.feature_cache.episode_features(episodes, valid.shape[1])
+            image_features = {k: v.to(actions.device) for k, v in cached_features.items()}
         return self.model.loss(observations, chunks, valid, image_features)
 
     @torch.no_grad()
@@ -337,7 +337,8 @@ class ChronosPolicy(PreTrainedPolicy):
         if missing:
             cameras = [k for k in missing if k in self.config.image_features]
             hint = (
-                f" The policy was trained with the cameras {cameras}: give their images as (B, 3, H, W) floats in [0, 1]."
+                f" The policy was trained with the cameras {cameras}: give their images as (B, 3, H, W) floats in "
+                "[0, 1]."
                 if cameras
                 else ""
             )
@@ -364,7 +365,9 @@ class ChronosPolicy(PreTrainedPolicy):
             hint = " It looks channel-last (HWC): permute it to CHW." if images.shape[-1] == 3 else ""
             raise ValueError(f"`{key}` has shape {tuple(images.shape)}; expected {layout} with 3 channels first.{hint}")
         if not images.is_floating_point():
-            raise ValueError(f"`{key}` is {images.dtype}; expected float images in [0, 1] (e.g. `images.float() / 255`).")
+            raise ValueError(
+                f"`{key}` is {images.dtype}; expected float images in [0, 1] (e.g. `images.float() / 255`)."
+            )
 
     # --- Checkpoints ---------------------------------------------------------------------------------------
 

@@ -99,7 +99,8 @@ def eval_command(checkpoint: Path, task: str, cameras: list[str], out: Path, epi
     """``lerobot-eval`` on this package's env config of ``task``, images at the recorder's size; ``stock_env``:
     on LeRobot's own gym-aloha env (top camera at 480x640 and the joints) instead."""
     if stock_env:
-        env = ["--env.type=aloha", f"--env.task={STOCK_ALOHA_TASKS[task]}", f"--env.episode_length={episode_length(task)}"]
+        env = ["--env.type=aloha", f"--env.task={STOCK_ALOHA_TASKS[task]}",
+               f"--env.episode_length={episode_length(task)}"]
         return [str(BIN / "lerobot-eval"), f"--policy.path={checkpoint}", *env, f"--eval.n_episodes={episodes}",
                 f"--eval.batch_size={batch_size}", f"--seed={seed}", f"--output_dir={out}", "--policy.device=cpu"]
     if task == MAZE_TASK:
