@@ -31,7 +31,9 @@ TOKEN_ATOL = 2e-2
 @pytest.fixture(scope="module")
 def cache_root(reach_image_dataset_root, tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("cache") / "reach_features"
-    build_feature_cache("local/reach", reach_image_dataset_root, root, backbone_image_size=IMAGE_SIZE, num_workers=0)
+    build_feature_cache(
+        "local/reach", reach_image_dataset_root, root, backbone_image_size=IMAGE_SIZE, num_workers=0, progress=False
+    )
     return root
 
 

@@ -22,7 +22,6 @@ window of (M, d_f) arrays takes tens of seconds per sample; a safetensors file i
 
 import argparse
 import json
-import logging
 import sys
 from dataclasses import asdict, dataclass
 from importlib.metadata import version
@@ -33,11 +32,10 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 from torch import Tensor
+from tqdm import tqdm
 
 from lerobot_chronos.staging import staged_directory
 from lerobot_chronos.tokens import BACKBONE_FEATURE_DIMS, FrozenImageEncoder
-
-logger = logging.getLogger(__name__)
 
 CACHE_DIR = "image_features"
 MANIFEST_FILE = "manifest.json"
@@ -154,11 +152,12 @@ def build_feature_cache(
     batch_size: int = 32,
     num_workers: int = 1,
     overwrite: bool = False,
+    progress: bool = True,
 ) -> CacheManifest:
     """Compute E_img for every frame of every camera of a dataset and write the derived copy (module docstring).
 
     ``output_root`` is written whole or not at all. A random backbone (``pretrained_backbone_weights=None``) is
-    initialised from ``seed``.
+    initialised from ``seed``. ``progress`` shows a progress bar.
     """
     from lerobot.datasets.dataset_tools import remove_feature
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -182,7 +181,7 @@ def build_feature_cache(
     features = {key: torch.empty(total, *encoder.feature_shape, dtype=torch.float16) for key in cameras}
     filled = torch.zeros(total, dtype=torch.bool)
     loader = torch.utils.data.DataLoader(source, batch_size=batch_size, num_workers=num_workers, shuffle=False)
-    for i, batch in enumerate(loader):
+    for batch in tqdm(loader, desc=f"caching {backbone} features", unit="batch", disable=not progress):
         index = batch["index"]
         for key in cameras:
             images = batch[key]  # (n, 3, H, W) float in [0, 1]
@@ -192,8 +191,6 @@ def build_feature_cache(
                 )
             features[key][index] = encoder(images).to(torch.float16)
         filled[index] = True
-        if i % 20 == 0:
-            logger.info("cached %d / %d frames", int(filled.sum()), total)
     if not bool(filled.all()):
         raise ValueError(f"The dataset's frame indices are not 0..{total - 1}; cannot map cache rows to frames.")
 
@@ -250,7 +247,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--num-workers", type=int, default=1)
     parser.add_argument("--overwrite", action="store_true", help="replace --output-root once the new copy is complete")
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stdout)
     try:
         manifest = build_feature_cache(
             args.repo_id, args.root, args.output_root, output_repo_id=args.output_repo_id, backbone=args.backbone,
