@@ -76,9 +76,9 @@ def train_once(name: str, spec: dict, repo_id: str, steps: int, work: Path, roun
     cmd = [str(BIN / "lerobot-train"), f"--dataset.repo_id={repo_id}", f"--dataset.root={spec['root']}",
            *spec["flags"], "--policy.push_to_hub=false", "--policy.device=cpu", f"--steps={steps}", "--log_freq=1",
            "--save_checkpoint=false", "--num_workers=1", "--wandb.enable=false", f"--output_dir={out}"]
-    wall, peak_gb = run_tree(cmd, work / f"train_{name}_{round_}.log")
-    steps_seen = [(int(s), float(u) + float(d)) for s, u, d in STEP_LINE.findall((work / f"train_{name}_{round_}.log").read_text())]
-    step_s = [t for s, t in steps_seen if s > 1]
+    log_path = work / f"train_{name}_{round_}.log"
+    wall, peak_gb = run_tree(cmd, log_path)
+    step_s = [float(u) + float(d) for s, u, d in STEP_LINE.findall(log_path.read_text()) if int(s) > 1]
     log(f"{name} round {round_}: {median(step_s):.2f} s/step, peak {peak_gb:.2f} GB, {wall:.0f} s")
     return {"step_s": step_s, "peak_rss_gb": round(peak_gb, 3), "wall_s": round(wall, 1)}
 

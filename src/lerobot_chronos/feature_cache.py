@@ -162,8 +162,6 @@ def build_feature_cache(
     from lerobot.datasets.dataset_tools import remove_feature
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    if backbone not in BACKBONE_FEATURE_DIMS:
-        raise ValueError(f"Unknown backbone {backbone!r}; choose one of {sorted(BACKBONE_FEATURE_DIMS)}.")
     output_root = Path(output_root).expanduser().resolve()
     if output_root.exists() and not overwrite:  # checked again when the copy is moved into place
         raise FileExistsError(f"{output_root} already exists. Choose another --output-root, or pass --overwrite.")
@@ -194,6 +192,7 @@ def build_feature_cache(
     if not bool(filled.all()):
         raise ValueError(f"The dataset's frame indices are not 0..{total - 1}; cannot map cache rows to frames.")
 
+    episode_starts, episode_lengths = _episode_layout(source.meta)
     manifest = CacheManifest(
         backbone=backbone,
         pretrained_backbone_weights=pretrained_backbone_weights,
@@ -202,8 +201,8 @@ def build_feature_cache(
         cameras={key: _chw(source.meta.features[key]["shape"]) for key in cameras},
         source_repo_id=repo_id,
         total_frames=total,
-        episode_starts=_episode_layout(source.meta)[0],
-        episode_lengths=_episode_layout(source.meta)[1],
+        episode_starts=episode_starts,
+        episode_lengths=episode_lengths,
         package_version=version("lerobot_policy_chronos"),
     )
     with staged_directory(output_root, overwrite) as staging:
