@@ -6,7 +6,9 @@ split; each writes benchmarks/results/<task>_<policy>_<steps>steps.json, and --t
 table of all results.
 
     .venv/bin/python -m benchmarks.task_success --task transfer_cube --policy chronos
-    .venv/bin/python -m benchmarks.task_success --task put_back --policy chronos --steps 5000 --resume
+    .venv/bin/python -m benchmarks.task_success --task transfer_cube --policy act --steps 10000 --save-every 2000 --curve
+    .venv/bin/python -m benchmarks.task_success --task transfer_cube --policy act --steps 10000 --save-every 2000 --curve --resume
+    .venv/bin/python -m benchmarks.task_success --task put_back --policy chronos --steps 5000 --extend
     .venv/bin/python -m benchmarks.task_success --task put_back --policy chronos --steps 5000 --markovian
     .venv/bin/python -m benchmarks.task_success --task transfer_cube --policy chronos --cameras top --steps 2000
     .venv/bin/python -m benchmarks.task_success --table
@@ -20,10 +22,14 @@ evaluated from pixels on LeRobot's stock gym-aloha env (--env.type=aloha). Rows 
 --markovian trains Chronos's ablation without history (ChronosConfig.markovian, eq. markov_policy): the same
 network, data and budget with the SSM reset at every step, a Markovian baseline that executes like Chronos.
 
---resume continues the pair's training run in --work from its last checkpoint to --steps with lerobot-train's
-own --resume: same data order, weights and optimizer moments as one uninterrupted run, but LeRobot fits the
-cosine schedule to the new --steps, so the learning rate restarts from that longer curve's value at the
-resumed step (a warm restart). The result file adds the earlier runs' training seconds from their result files.
+--save-every N writes a checkpoint every N steps; --curve evaluates each one as well (a learning curve: success
+against optimizer steps and training wall time, benchmarks/results/curve_<task>_<policy>_<steps>steps.json, each
+point written as it comes). --resume continues an interrupted run (a run longer than one sitting) at its own --steps
+with lerobot-train's own --resume from its last checkpoint: same data order, weights, optimizer moments and one
+learning-rate schedule; then the evaluations that are missing. Training seconds count each segment up to its last
+checkpoint (work lost to an interruption is not counted). --extend trains a finished run on to a larger --steps;
+LeRobot fits the cosine schedule to the new total, so the learning rate restarts from that longer curve's value at
+the resumed step (a warm restart); the row adds the earlier rows' training seconds.
 
 Budgets (stated in every result file, steps and batch size). Batch sizes differ by what a sample is: a
 Chronos sample is one whole episode (200-400 supervised steps), so Chronos trains on 2 episodes per step; ACT and Diffusion train on 8 frames per step, LeRobot's default unit.
@@ -39,6 +45,8 @@ Settings changed from LeRobot's defaults, and why:
 import argparse
 import json
 import platform
+import shutil
+import time
 from pathlib import Path
 
 import torch
@@ -79,17 +87,54 @@ def machine() -> str:
     return f"{cpu}, {torch.get_num_threads()} torch threads, {platform.system()}, torch {torch.__version__}"
 
 
-def resume_command(train_dir: Path, steps: int) -> list[str]:
-    config = train_dir / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
-    if not config.exists():
-        raise SystemExit(f"--resume needs a finished earlier run: {config} does not exist.")
-    return [str(BIN / "lerobot-train"), f"--config_path={config}", "--resume=true", f"--steps={steps}",
-            f"--save_freq={steps}"]
+def last_checkpoint(train_dir: Path) -> Path:
+    last = train_dir / "checkpoints" / "last"
+    if not (last / "pretrained_model" / "train_config.json").exists():
+        raise SystemExit(f"{train_dir} has no checkpoint to continue from.")
+    return last
+
+
+def resume_command(train_dir: Path, steps: int | None = None) -> list[str]:
+    """``lerobot-train --resume`` from the run's last checkpoint: at the run's own --steps and save frequency (one
+    schedule), or, with ``steps``, to a larger total (LeRobot refits the cosine schedule to it: a warm restart)."""
+    config = last_checkpoint(train_dir) / "pretrained_model" / "train_config.json"
+    extend = [] if steps is None else [f"--steps={steps}", f"--save_freq={steps}"]
+    return [str(BIN / "lerobot-train"), f"--config_path={config}", "--resume=true", *extend]
 
 
 def trained_steps(train_dir: Path) -> int:
-    state = train_dir / "checkpoints" / "last" / "training_state" / "training_step.json"
+    state = last_checkpoint(train_dir) / "training_state" / "training_step.json"
     return json.loads(state.read_text())["step"]
+
+
+def saved_checkpoints(train_dir: Path) -> dict[int, Path]:
+    """lerobot-train's complete checkpoints (``checkpoints/<step>``) by step."""
+    folders = (train_dir / "checkpoints").glob("[0-9]*")
+    return {int(p.name): p for p in sorted(folders) if (p / "training_state" / "training_step.json").exists()}
+
+
+class TrainingClock:
+    """Training wall seconds to reach each checkpoint of a run split into segments (the first lerobot-train call and
+    each --resume). A segment counts up to its last checkpoint: work lost to an interruption after it is not counted.
+    The segments' start times are kept in ``path`` beside the run (lerobot-train owns its output folder)."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.starts: list[float] = json.loads(path.read_text()) if path.exists() else []
+
+    def start_segment(self) -> None:
+        self.starts.append(time.time())
+        self.path.write_text(json.dumps(self.starts) + "\n")
+
+    def seconds(self, checkpoints: dict[int, Path]) -> dict[int, float]:
+        saved_at = {step: (p / "training_state" / "training_step.json").stat().st_mtime for step, p in checkpoints.items()}
+        seconds, earlier = {}, 0.0
+        for start, end in zip(self.starts, [*self.starts[1:], float("inf")]):
+            inside = {step: t for step, t in saved_at.items() if start <= t < end}
+            seconds.update({step: earlier + t - start for step, t in inside.items()})
+            if inside:
+                earlier += max(inside.values()) - start
+        return seconds
 
 
 def run_name(policy: str, imle_samples: int | None, markovian: bool, cameras: list[str] = ()) -> str:
@@ -100,7 +145,10 @@ def run_name(policy: str, imle_samples: int | None, markovian: bool, cameras: li
 
 
 def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, eval_seed: int, work: Path,
-        resume: bool, imle_samples: int | None = None, markovian: bool = False, cameras: list[str] = ()) -> dict:
+        resume: bool = False, extend: bool = False, save_every: int | None = None, curve: bool = False,
+        imle_samples: int | None = None, markovian: bool = False, cameras: list[str] = ()) -> dict:
+    """Record (once per task), train, evaluate; returns the row of the final checkpoint. With ``curve``, every
+    checkpoint (one each ``save_every`` steps) is evaluated too, each point written to the curve file as it comes."""
     suffix = "".join(f"_{c}" for c in cameras)
     data, repo_id = work / f"data_{task}_{episodes}{suffix}", f"local/{task}_scripted{suffix}"
     work.mkdir(parents=True, exist_ok=True)
@@ -125,31 +173,43 @@ def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, e
             flags["markovian"] = True
     name = run_name(policy, imle_samples, markovian, cameras)
     train_dir, eval_dir = work / f"train_{task}_{name}", work / f"eval_{task}_{name}_{steps}steps"
-    for d in [eval_dir] if resume else [train_dir, eval_dir]:
-        if d.exists():
-            raise SystemExit(f"{d} exists from an earlier run; remove it to run this pair again.")
+    train_log = work / f"train_{task}_{name}_{steps}steps.log"
+    clock = TrainingClock(work / f"train_{task}_{name}_segments.json")
     earlier_seconds, resumed_from = 0, None
-    if resume:
+    if resume:  # the interrupted run goes on at its own --steps: one learning-rate schedule
+        started_with = json.loads((last_checkpoint(train_dir) / "pretrained_model" / "train_config.json").read_text())["steps"]
+        if not clock.path.exists():
+            raise SystemExit(f"{train_dir} has no {clock.path.name}: only a run started by this command can be resumed.")
+        if started_with != steps:
+            raise SystemExit(f"{train_dir} was started with --steps {started_with}; --resume continues it at those "
+                             f"steps (one schedule). To train past them, --extend (a warm restart).")
+        if trained_steps(train_dir) < steps:
+            clock.start_segment()
+            run_stage("train", resume_command(train_dir), train_log.with_suffix(f".resumed{trained_steps(train_dir)}.log"))
+    elif extend:
         resumed_from = trained_steps(train_dir)
         if resumed_from >= steps:
-            raise SystemExit(f"{train_dir} already has {resumed_from} steps; --steps must be larger to resume.")
+            raise SystemExit(f"{train_dir} already has {resumed_from} steps; --steps must be larger to extend.")
         earlier = RESULTS / f"{task}_{name}_{resumed_from}steps.json"
         if not earlier.exists():
-            raise SystemExit(f"--resume adds the earlier training time from {earlier}, which does not exist.")
+            raise SystemExit(f"--extend adds the earlier training time from {earlier}, which does not exist.")
         earlier_seconds = json.loads(earlier.read_text())["seconds"]["train"]
-        command = resume_command(train_dir, steps)
+        earlier_seconds += run_stage("train", resume_command(train_dir, steps), train_log)
     else:
-        command = train_command(policy, flags, repo_id, data, train_dir, steps, batch_size)
-    train_seconds = earlier_seconds + run_stage("train", command, work / f"train_{task}_{name}_{steps}steps.log")
-    checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
-    evaluate = eval_command(checkpoint, task, [], eval_dir, eval_episodes, 10, eval_seed, stock_env=bool(cameras))
-    eval_seconds = run_stage("eval", evaluate, work / f"eval_{task}_{name}.log")
+        for d in [train_dir, eval_dir]:
+            if d.exists():
+                raise SystemExit(f"{d} exists from an earlier run; remove it to run this pair again, or --resume it.")
+        clock.start_segment()
+        run_stage("train", train_command(policy, flags, repo_id, data, train_dir, steps, batch_size,
+                                         save_freq=save_every), train_log)
+    train_seconds = clock.seconds(saved_checkpoints(train_dir))
+
     observations = "observation.state + observation.environment_state"
     if cameras:
         observations = (" + ".join(f"observation.images.{c}" for c in cameras)
                         + " (480x640 AV1 video, gym-aloha's stock rendering) + observation.state; evaluated on "
                         + f"--env.type=aloha --env.task={STOCK_ALOHA_TASKS[task]}")
-    return {
+    row = {
         "task": task,
         "policy": name,
         "observations": observations,
@@ -161,15 +221,43 @@ def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, e
         "policy_flags": flags,
         "eval_episodes": eval_episodes,
         "eval_seeds": [eval_seed, eval_seed + eval_episodes - 1],
-        "success_percent": success_rate(eval_dir),
-        "seconds": {"record": record_seconds, "cache": cache_seconds, "train": round(train_seconds),
-                    "eval": round(eval_seconds)},
+    }
+
+    def evaluate(step: int) -> dict:
+        """lerobot-eval on the checkpoint of ``step`` (the folder of an interrupted earlier eval is redone)."""
+        out = eval_dir if step == steps else work / f"eval_{task}_{name}_{step}of{steps}steps"
+        if out.exists():
+            shutil.rmtree(out)
+        command = eval_command(saved_checkpoints(train_dir)[step] / "pretrained_model", task, [], out, eval_episodes,
+                               10, eval_seed, stock_env=bool(cameras))
+        seconds = run_stage("eval", command, out.with_suffix(".log"))
+        seconds_to_step = train_seconds.get(step)  # None for a run trained on with --extend (timed by its rows)
+        return {"step": step, "train_seconds": None if seconds_to_step is None else round(seconds_to_step),
+                "success_percent": success_rate(out),
+                "eval_seconds": round(seconds)}
+
+    points = []
+    if curve:  # every checkpoint, each point written as it comes
+        curve_file = RESULTS / f"curve_{task}_{name}_{steps}steps.json"
+        points = json.loads(curve_file.read_text())["points"] if curve_file.exists() else []
+        for step in saved_checkpoints(train_dir):
+            if step not in {p["step"] for p in points}:
+                points.append(evaluate(step))
+                curve_file.write_text(json.dumps({**row, "save_every": save_every, "points": points,
+                                                  "machine": machine()}, indent=2) + "\n")
+    final = next((p for p in points if p["step"] == steps), None) or evaluate(steps)
+    return {
+        **row,
+        "success_percent": final["success_percent"],
+        "seconds": {"record": record_seconds, "cache": cache_seconds,
+                    "train": round(earlier_seconds) if extend else final["train_seconds"],
+                    "eval": final["eval_seconds"]},
         "machine": machine(),
     }
 
 
 def table() -> str:
-    rows = sorted((json.loads(p.read_text()) for p in RESULTS.glob("*steps.json")),
+    rows = sorted((json.loads(p.read_text()) for p in RESULTS.glob("*steps.json") if not p.name.startswith("curve_")),
                   key=lambda r: (r["task"], r["policy"], r["train_steps"]))
     lines = ["| task | chance | policy | success | demos | steps | batch | train s | eval episodes (seeds) |",
              "|---|---:|---|---:|---:|---:|---|---:|---|"]
@@ -191,7 +279,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--eval-episodes", type=int, default=50)
     parser.add_argument("--eval-seed", type=int, default=1000)
     parser.add_argument("--work", type=Path, default=Path("outputs/benchmarks"), help="data, checkpoints, logs")
-    parser.add_argument("--resume", action="store_true", help="continue the pair's earlier run in --work to --steps")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the pair's interrupted run in --work at its own --steps (one schedule), then evaluate")
+    parser.add_argument("--extend", action="store_true",
+                        help="train the pair's finished run on to a larger --steps (LeRobot refits the cosine: warm restart)")
+    parser.add_argument("--save-every", type=int, help="a checkpoint every N steps (default: only the last)")
+    parser.add_argument("--curve", action="store_true",
+                        help="evaluate every checkpoint; points go to benchmarks/results/curve_<task>_<policy>_<steps>steps.json")
     parser.add_argument("--imle-samples", type=int, help="Chronos only: IMLE candidates K (default: ChronosConfig.imle_samples)")
     parser.add_argument("--markovian", action="store_true", help="Chronos only: the ablation without history")
     parser.add_argument("--cameras", nargs="+", choices=["top"], default=[],
@@ -209,8 +303,14 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--markovian is Chronos's ablation without history, for --policy chronos only")
     if args.cameras and (args.task not in STOCK_ALOHA_TASKS or args.policy not in ("chronos", "act")):
         parser.error(f"--cameras runs {sorted(STOCK_ALOHA_TASKS)} with --policy chronos or act")
+    if args.resume and args.extend:
+        parser.error("--resume continues a run at its own --steps, --extend trains on past them: one or the other")
+    if args.save_every is not None and not 0 < args.save_every <= args.steps:
+        parser.error("--save-every is a number of steps between checkpoints, at most --steps")
+    if args.curve and args.save_every is None:
+        parser.error("--curve evaluates the checkpoints that --save-every N writes")
     result = run(args.task, args.policy, args.episodes, args.steps, args.eval_episodes, args.eval_seed, args.work,
-                 args.resume, args.imle_samples, args.markovian, args.cameras)
+                 args.resume, args.extend, args.save_every, args.curve, args.imle_samples, args.markovian, args.cameras)
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.task}_{result['policy']}_{args.steps}steps.json").write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2))

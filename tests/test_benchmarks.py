@@ -4,6 +4,7 @@ driver as the committed runs, a saved run re-renders to its report, and the memo
 import importlib
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -141,3 +142,42 @@ def test_task_success_from_pixels_is_refused_where_it_has_no_stock_env_or_policy
     with pytest.raises(SystemExit) as done:
         task_success.main(["--task", task, "--policy", policy, "--cameras", "top"])
     assert done.value.code == 2 and "--cameras runs ['insertion', 'transfer_cube']" in capsys.readouterr().err
+
+
+def _checkpoint(train_dir: Path, step: int, saved_at: float) -> Path:
+    state = train_dir / "checkpoints" / f"{step:06d}" / "training_state" / "training_step.json"
+    state.parent.mkdir(parents=True)
+    state.write_text(json.dumps({"step": step}))
+    os.utime(state, (saved_at, saved_at))
+    return state.parents[1]
+
+
+def test_training_clock_counts_each_segment_up_to_its_last_checkpoint(tmp_path):
+    """Run started at t=100 saves at 130 and 160, is killed at 190 (work after 160 lost), resumed at 1000 saves at
+    1040: 30, 60, then 60 + 40 seconds of training."""
+    from benchmarks.task_success import TrainingClock, saved_checkpoints
+
+    clock = TrainingClock(tmp_path / "segments.json")
+    clock.starts = [100.0, 1000.0]
+    for step, saved_at in [(2, 130.0), (4, 160.0), (6, 1040.0)]:
+        _checkpoint(tmp_path / "train", step, saved_at)
+    (tmp_path / "train" / "checkpoints" / "000008").mkdir()  # interrupted mid-save: not a checkpoint
+    checkpoints = saved_checkpoints(tmp_path / "train")
+    assert list(checkpoints) == [2, 4, 6]
+    assert clock.seconds(checkpoints) == {2: 30.0, 4: 60.0, 6: 100.0}
+    clock.start_segment()
+    assert TrainingClock(tmp_path / "segments.json").starts == clock.starts  # kept across invocations
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--resume", "--extend"], "one or the other"),
+    (["--save-every", "0"], "--save-every is a number of steps"),
+    (["--steps", "10", "--save-every", "20"], "at most --steps"),
+    (["--curve"], "--curve evaluates the checkpoints that --save-every N writes"),
+])
+def test_task_success_refuses_contradictory_schedules(argv, message, capsys):
+    from benchmarks import task_success
+
+    with pytest.raises(SystemExit) as done:
+        task_success.main(["--task", "transfer_cube", "--policy", "act", *argv])
+    assert done.value.code == 2 and message in capsys.readouterr().err

@@ -86,11 +86,12 @@ def cache_command(repo_id: str, root: Path, out: Path) -> list[str]:
 
 
 def train_command(policy_type: str, policy_flags: dict, repo_id: str, root: Path, out: Path, steps: int,
-                  batch_size: int, seed: int = 0) -> list[str]:
+                  batch_size: int, seed: int = 0, save_freq: int | None = None) -> list[str]:
+    """``lerobot-train`` from scratch; a checkpoint every ``save_freq`` steps (default: only at the end)."""
     return [str(BIN / "lerobot-train"), f"--policy.type={policy_type}", f"--dataset.repo_id={repo_id}",
             f"--dataset.root={root}", "--policy.push_to_hub=false", "--policy.device=cpu",
             *(f"--policy.{k}={v}" for k, v in policy_flags.items()), f"--batch_size={batch_size}",
-            f"--steps={steps}", f"--save_freq={steps}", "--log_freq=50", "--num_workers=1",
+            f"--steps={steps}", f"--save_freq={save_freq or steps}", "--log_freq=50", "--num_workers=1",
             f"--output_dir={out}", "--wandb.enable=false", f"--seed={seed}"]
 
 
