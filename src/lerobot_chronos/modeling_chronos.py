@@ -294,6 +294,12 @@ class ChronosPolicy(PreTrainedPolicy):
         ``reset()``: what an analysis of the memory reads, e.g. at aliased moments."""
         return self._last_step
 
+    @property
+    def ssm_state(self) -> list[SSMCache] | None:
+        """Every SSM layer's recurrent state (conv inputs, h_t) after the latest control step, None after
+        ``reset()``: what a check of long rollouts reads (benchmarks/long_rollout.py)."""
+        return self._caches
+
     # --- Deployment internals --------------------------------------------------------------------------
 
     def _observe(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
