@@ -23,7 +23,7 @@ from lerobot_chronos.sim.env_configs import HIDDEN_GOAL_MAZE_GYM_ID
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
 MODULES = ["inference", "latency", "long_episode", "scan", "training_memory", "breakdown", "task_success",
-           "memory_choices", "memory_probe", "representation_figure", "expert_success", "training_cost"]
+           "memory_choices", "memory_probe", "representation_figure", "expert_success", "training_cost", "smoothness"]
 
 
 @pytest.fixture()

@@ -9,6 +9,8 @@ from lerobot_chronos.bridge import (
     cubic_clock,
     cubic_clock_accel,
     cubic_clock_rate,
+    first_order_sigma,
+    first_order_sigma_rate,
     integrate_bridge,
     noisy_bridge_state,
     quartic_sigma,
@@ -79,6 +81,16 @@ def test_negative_sigma_max_raises(fn):
         fn(torch.tensor([0.5]), -0.1)
 
 
+def test_first_order_sigma_closed_forms_and_nonzero_endpoint_rate():
+    s = torch.tensor([0.0, 0.25, 0.5, 1.0], dtype=F64)
+    torch.testing.assert_close(first_order_sigma(s, 0.03), torch.tensor([0.0, 0.0225, 0.03, 0.0], dtype=F64))
+    torch.testing.assert_close(first_order_sigma_rate(s, 0.03), torch.tensor([0.12, 0.06, 0.0, -0.12], dtype=F64))
+    dense = torch.linspace(0.0, 1.0, 101, dtype=F64)
+    assert first_order_sigma(dense, 0.03).max().item() == pytest.approx(0.03, abs=1e-15)  # same peak as quartic
+    fd = _central_difference(lambda u: first_order_sigma(u, 0.7), dense)
+    torch.testing.assert_close(first_order_sigma_rate(dense, 0.7), fd, atol=1e-8, rtol=0)
+
+
 # Reference bridge, noisy state, target acceleration.
 
 
@@ -141,6 +153,25 @@ def test_noisy_bridge_state_endpoints_are_noise_free():
     torch.testing.assert_close(v_s, torch.zeros_like(v_s), atol=0, rtol=0)
 
 
+def test_first_order_schedule_anchors_positions_but_injects_endpoint_velocity():
+    """The first-order ablation keeps sigma(0) = sigma(1) = 0 and breaks sigma_dot(0) = sigma_dot(1) = 0 of
+    eq. noise_boundary: the noisy state starts at q0 and ends at q1 with a random velocity +-4 sigma_max eps."""
+    q0, q1 = _chunks()
+    noise = torch.randn(q0.shape, generator=torch.Generator().manual_seed(1), dtype=F64)
+    s = torch.tensor([0.0, 1.0, 0.5], dtype=F64)
+    q_s, v_s = noisy_bridge_state(q0, q1, s, noise, sigma_max=0.03, schedule="first_order")
+    torch.testing.assert_close(q_s[0], q0[0], atol=0, rtol=0)
+    torch.testing.assert_close(q_s[1], q1[1], atol=1e-13, rtol=0)
+    torch.testing.assert_close(v_s[0], 0.12 * noise[0], atol=1e-15, rtol=0)
+    torch.testing.assert_close(v_s[1], -0.12 * noise[1], atol=1e-15, rtol=0)
+    q_ref, v_ref, _ = reference_bridge(q0, q1, s)
+    torch.testing.assert_close(q_s[2], q_ref[2] + 0.03 * noise[2])  # the same peak as the quartic schedule
+    _, v_quartic = noisy_bridge_state(q0, q1, s, noise, sigma_max=0.03)
+    torch.testing.assert_close(v_quartic[:2], torch.zeros_like(v_quartic[:2]), atol=0, rtol=0)
+    with pytest.raises(ValueError, match="schedule must be one of \\['first_order', 'quartic'\\], got 'linear'"):
+        noisy_bridge_state(q0, q1, s, noise, sigma_max=0.03, schedule="linear")
+
+
 def test_noisy_bridge_state_uses_the_same_noise_in_both():
     q0, q1 = _chunks()
     noise = torch.randn(q0.shape, generator=torch.Generator().manual_seed(2), dtype=F64)
@@ -166,6 +197,12 @@ def test_bridge_time_grid_values():
     # Between the left-endpoint and the midpoint grids, within Delta s / 36 of the midpoints for N >= 5.
     mid = (torch.arange(40, dtype=F64) + 0.5) / 40
     assert ((mid - bridge_time_grid(40, dtype=F64)) * 40).max().item() < 1 / 36
+
+
+def test_left_grid_is_the_reference_codes_and_unknown_grids_are_refused():
+    torch.testing.assert_close(bridge_time_grid(5, "left", dtype=F64), torch.arange(5, dtype=F64) / 5, atol=0, rtol=0)
+    with pytest.raises(ValueError, match="grid must be one of \\['exact_landing', 'left'\\], got 'mid'"):
+        bridge_time_grid(5, "mid")
 
 
 @pytest.mark.parametrize("n_steps", [0, -3, 2.0])
@@ -219,6 +256,15 @@ def test_left_and_mid_endpoint_grids_miss_q1(n_steps):
     torch.testing.assert_close(mid, q0 + (1.0 - 1.0 / n_steps**2) * delta)
     if n_steps == 5:
         torch.testing.assert_close(left, q0 + 1.68 * delta)
+
+
+@pytest.mark.parametrize("n_steps", [1, 5, 15])
+def test_integrate_on_the_left_grid_overshoots_as_the_reference_code(n_steps):
+    q0, q1 = _chunks()
+    spline = lambda q, v, s: target_acceleration(q, v, s, q0, q1, 0.0, 0.0)  # noqa: E731
+    out = integrate_bridge(spline, q0, n_steps, grid="left")
+    torch.testing.assert_close(out, _symplectic_euler(spline, q0, [r / n_steps for r in range(n_steps)]), atol=0, rtol=0)
+    torch.testing.assert_close(out, q0 + (1 + 1 / n_steps) * (1 + 2 / n_steps) * (q1 - q0))  # 6 delta at N = 1
 
 
 def test_integrate_with_pd_terms_error_is_small_and_pinned():

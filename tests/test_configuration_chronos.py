@@ -5,6 +5,7 @@ from lerobot.configs.types import FeatureType, NormalizationMode, PolicyFeature
 from lerobot.optim import AdamWConfig, CosineDecayWithWarmupSchedulerConfig
 
 from lerobot_chronos.configuration_chronos import OBS_POINT_CLOUD, ChronosConfig
+from lerobot_chronos.presets import ALOHA_ABLATIONS
 
 ACTION = {"action": PolicyFeature(type=FeatureType.ACTION, shape=(14,))}
 
@@ -44,11 +45,34 @@ def test_paper_defaults():
              "pretrained_backbone_weights": "ResNet18_Weights.IMAGENET1K_V1"},
             "dinov2_vits14 is 'DEFAULT'",
         ),
+        ({"action_generator": "vae"}, "`action_generator` must be one of \\['imle', 'regression', 'diffusion', 'flow_matching'\\], got 'vae'"),
+        ({"bridge_noise_schedule": "linear"}, "`bridge_noise_schedule` must be one of \\['quartic', 'first_order'\\]"),
+        ({"bridge_time_grid": "mid"}, "`bridge_time_grid` must be one of \\['exact_landing', 'left'\\], got 'mid'"),
+        ({"action_generator": "diffusion"}, "action_generator='diffusion' generates the chunk itself.*use_bridge=false"),
+        ({"action_generator": "flow_matching"}, "use_bridge=false \\(the paper's \"Chronos w/ flow\"\\)"),
+        ({"use_bridge": False, "bridge_noise_schedule": "first_order"}, "bridge_noise_schedule='first_order' does nothing"),
+        ({"use_bridge": False, "bridge_time_grid": "left"}, "bridge_time_grid='left' does nothing with use_bridge=false"),
+        ({"denoising_steps": 0}, "`denoising_steps` must be a positive integer, got 0"),
+        (
+            {"action_generator": "diffusion", "use_bridge": False, "denoising_steps": 200},
+            "`denoising_steps` \\(200\\) cannot exceed `diffusion_train_timesteps` \\(100\\)",
+        ),
     ],
 )
 def test_out_of_range_hyperparameters_are_refused(overrides, message):
     with pytest.raises(ValueError, match=message):
         ChronosConfig(**overrides)
+
+
+def test_every_ablation_of_the_papers_table_is_a_valid_config():
+    paper = ChronosConfig()
+    assert (paper.action_generator, paper.use_bridge, paper.bridge_noise_schedule, paper.bridge_time_grid) == (
+        "imle", True, "quartic", "exact_landing"
+    )
+    for overrides in ALOHA_ABLATIONS.values():
+        config = ChronosConfig(**overrides)
+        assert config.denoises == (config.action_generator in ("diffusion", "flow_matching"))
+        assert config.draws_latent == (config.action_generator != "regression")
 
 
 def test_no_observation_feature_names_what_is_missing():

@@ -12,7 +12,8 @@ Glossary (code name -> paper symbol):
       alpha_accel
     q_ref, v_ref        reference path q_ref(s) and velocity v_ref(s)           (eq. cubic_ref)
     a_spline            nominal acceleration a_spline(s)                        (eq. cubic_vel_acc)
-    sigma, sigma_rate   quartic noise schedule sigma(s), sigma_dot(s)           (eq. quartic_sigma)
+    sigma, sigma_rate   noise schedule sigma(s), sigma_dot(s): quartic          (eq. quartic_sigma)
+                          or, as an ablation, first order                       (eq. first_order_sigma)
     sigma_max           sigma_max
     noise               epsilon ~ N(0, I), shape of the chunk                   (eq. noisy_bridge)
     q_s, v_s            noisy bridge state
@@ -20,11 +21,13 @@ Glossary (code name -> paper symbol):
     x                   fused state token x_t, shape (B, token_dim)       (eq. anchored_acceleration)
     field               f_psi(q, v, s, x_t) with x_t bound, a callable (q, v, s) -> acceleration
     n_steps, ds         N integration steps, Delta s = 1 / N                   (alg. inference)
+    grid                where in each step the field is evaluated: "exact_landing" (ours) or "left"
     H, A                chunk horizon H and action dimension d_a
 """
 
 import math
 from collections.abc import Callable
+from typing import Literal
 
 import torch
 from torch import Tensor, nn
@@ -92,6 +95,38 @@ def quartic_sigma_rate(s: Tensor, sigma_max: float) -> Tensor:
     return 32.0 * sigma_max * s * (1.0 - s) * (1.0 - 2.0 * s)
 
 
+# First-order noise schedule, an ablation (eq. first_order_sigma).
+
+
+def first_order_sigma(s: Tensor, sigma_max: float) -> Tensor:
+    """sigma(s) = 4 sigma_max s (1 - s) (eq. first_order_sigma): the paper's parabolic sigma_par, scaled so that it
+    peaks at sigma_max like the quartic schedule. Its zeros at s = 0, 1 are of first order.
+
+    Boundary values: sigma(0) = sigma(1) = 0, maximum sigma(1/2) = sigma_max.
+    Raises ValueError if sigma_max < 0.
+    """
+    _check_sigma_max(sigma_max)
+    return 4.0 * sigma_max * s * (1.0 - s)
+
+
+def first_order_sigma_rate(s: Tensor, sigma_max: float) -> Tensor:
+    """sigma_dot(s) = 4 sigma_max (1 - 2 s) (eq. first_order_sigma).
+
+    Boundary values: sigma_dot(0) = 4 sigma_max, sigma_dot(1/2) = 0, sigma_dot(1) = -4 sigma_max: the velocity
+    half of eq. noise_boundary does not hold.
+    Raises ValueError if sigma_max < 0.
+    """
+    _check_sigma_max(sigma_max)
+    return 4.0 * sigma_max * (1.0 - 2.0 * s)
+
+
+# Schedule name (ChronosConfig.bridge_noise_schedule) -> (sigma, sigma_dot).
+NOISE_SCHEDULES = {
+    "quartic": (quartic_sigma, quartic_sigma_rate),
+    "first_order": (first_order_sigma, first_order_sigma_rate),
+}
+
+
 # Reference bridge, noisy state and target acceleration.
 
 
@@ -111,17 +146,27 @@ def reference_bridge(q0: Tensor, q1: Tensor, s: Tensor) -> tuple[Tensor, Tensor,
 
 
 def noisy_bridge_state(
-    q0: Tensor, q1: Tensor, s: Tensor, noise: Tensor, sigma_max: float
+    q0: Tensor,
+    q1: Tensor,
+    s: Tensor,
+    noise: Tensor,
+    sigma_max: float,
+    schedule: Literal["quartic", "first_order"] = "quartic",
 ) -> tuple[Tensor, Tensor]:
     """(q_s, v_s) = (q_ref + sigma(s) eps, v_ref + sigma_dot(s) eps) (eq. noisy_bridge).
 
-    The same eps perturbs position and velocity. Boundary values: (q0, 0) at s = 0 and (q1, 0)
-    at s = 1, whatever the noise (eq. noise_boundary). Shapes: q0, q1, noise (B, H, A), s (B,).
+    The same eps perturbs position and velocity. Boundary values with the quartic schedule: (q0, 0) at
+    s = 0 and (q1, 0) at s = 1, whatever the noise (eq. noise_boundary). With the first-order schedule
+    (eq. first_order_sigma) the positions are still q0 and q1 but the velocities are +-4 sigma_max eps.
+    Shapes: q0, q1, noise (B, H, A), s (B,). Raises ValueError for an unknown schedule.
     """
+    if schedule not in NOISE_SCHEDULES:
+        raise ValueError(f"schedule must be one of {sorted(NOISE_SCHEDULES)}, got {schedule!r}.")
+    sigma, sigma_rate = NOISE_SCHEDULES[schedule]
     q_ref, v_ref, _ = reference_bridge(q0, q1, s)
     s = _over_chunk(s, q_ref)  # (B, 1, 1)
-    q_s = q_ref + quartic_sigma(s, sigma_max) * noise
-    v_s = v_ref + quartic_sigma_rate(s, sigma_max) * noise
+    q_s = q_ref + sigma(s, sigma_max) * noise
+    v_s = v_ref + sigma_rate(s, sigma_max) * noise
     return q_s, v_s
 
 
@@ -145,8 +190,11 @@ def _grid_offset(n_steps: int) -> float:
     return (3 * n_steps + 2) / (6 * (n_steps + 1))
 
 
-def bridge_time_grid(n_steps: int, device=None, dtype=None) -> Tensor:
-    """The N bridge times s_r = (r + c_N) / N, r = 0..N-1, with c_N = (3N + 2) / (6 (N + 1)).
+def bridge_time_grid(
+    n_steps: int, grid: Literal["exact_landing", "left"] = "exact_landing", device=None, dtype=None
+) -> Tensor:
+    """The N bridge times s_r = (r + c) / N, r = 0..N-1: c = c_N = (3N + 2) / (6 (N + 1)) for the
+    ``"exact_landing"`` grid (ours), c = 0 for ``"left"`` endpoints (the reference code's, kept as an ablation).
 
     Deviation from the paper: alg. inference writes s_r without saying where in step r it lies.
     The RMBench reference code takes left endpoints s_r = r / N; with the exact spline field its
@@ -165,24 +213,32 @@ def bridge_time_grid(n_steps: int, device=None, dtype=None) -> Tensor:
     the paper's update rule untouched. c_N = 1/2 - 1/(6 (N + 1)), so the grid is the midpoint
     grid moved earlier by less than Delta s / 36 for N >= 5: 5/12 for N = 1, 17/36 for N = 5;
     the price is a final velocity of 2 delta / (N (N + 1)) instead of 0, which is not returned.
-    All s_r lie in (0, 1), where the field is trained (s ~ U(0, 1)).
+    All s_r of the exact-landing grid lie in (0, 1), where the field is trained (s ~ U(0, 1)).
 
-    Raises ValueError if n_steps < 1.
+    Raises ValueError if n_steps < 1 or the grid is unknown.
     """
     if not isinstance(n_steps, int) or n_steps < 1:
         raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}.")
+    offsets = {"exact_landing": _grid_offset(n_steps), "left": 0.0}
+    if grid not in offsets:
+        raise ValueError(f"grid must be one of {sorted(offsets)}, got {grid!r}.")
     r = torch.arange(n_steps, device=device, dtype=torch.float64)
-    grid = (r + _grid_offset(n_steps)) / n_steps  # (N,)
-    return grid.to(dtype=dtype if dtype is not None else torch.get_default_dtype())
+    times = (r + offsets[grid]) / n_steps  # (N,)
+    return times.to(dtype=dtype if dtype is not None else torch.get_default_dtype())
 
 
-def integrate_bridge(field: Callable[[Tensor, Tensor, Tensor], Tensor], q0: Tensor, n_steps: int) -> Tensor:
+def integrate_bridge(
+    field: Callable[[Tensor, Tensor, Tensor], Tensor],
+    q0: Tensor,
+    n_steps: int,
+    grid: Literal["exact_landing", "left"] = "exact_landing",
+) -> Tensor:
     """Integrate the acceleration field from (q0, v = 0) over s in [0, 1]; returns q^(N).
 
     Symplectic (semi-implicit) Euler, eq. symplectic_euler / alg. inference, with Delta s = 1/N:
         v^(r+1) = v^(r) + Delta s f(q^(r), v^(r), s_r)
         q^(r+1) = q^(r) + Delta s v^(r+1)
-    with s_r from bridge_time_grid (see there why not left endpoints). With the analytic target
+    with s_r from bridge_time_grid (see there why not left endpoints by default). With the analytic target
     field `lambda q, v, s: target_acceleration(q, v, s, q0, q1, kp, kd)` and kp = kd = 0 this
     lands on q1 exactly for every N. With PD terms active it does not: kp = kd = 4 leaves
     -2.4% of delta at N = 5, then +0.32%, +0.49%, +0.32%, +0.18% at N = 10, 20, 40, 80 (first
@@ -191,15 +247,16 @@ def integrate_bridge(field: Callable[[Tensor, Tensor, Tensor], Tensor], q0: Tens
     lags s_r by about Delta s / 2 and K_d (v_ref - v) is not zero on the reference path.
     Left endpoints with the same PD terms miss by +10.3% at N = 5.
 
-    field(q, v, s): q, v (B, H, A), s (B,) -> (B, H, A). Raises ValueError if n_steps < 1.
+    field(q, v, s): q, v (B, H, A), s (B,) -> (B, H, A); ``grid`` as in bridge_time_grid.
+    Raises ValueError if n_steps < 1.
     """
-    grid = bridge_time_grid(n_steps, device=q0.device, dtype=q0.dtype)  # (N,)
+    times = bridge_time_grid(n_steps, grid, device=q0.device, dtype=q0.dtype)  # (N,)
     ds = 1.0 / n_steps
     batch = q0.shape[0]
     q = q0
     v = torch.zeros_like(q0)  # v^(0) = 0 (eq. inference_init)
     for r in range(n_steps):
-        s = grid[r].expand(batch)  # (B,)
+        s = times[r].expand(batch)  # (B,)
         a = field(q, v, s)  # (B, H, A)
         v = v + ds * a
         q = q + ds * v

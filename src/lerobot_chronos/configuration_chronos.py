@@ -7,7 +7,7 @@ model; the README shows the smaller settings used on a CPU.
 """
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, get_args
 
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.configs.types import FeatureType
@@ -63,13 +63,51 @@ class ChronosConfig(PreTrainedConfig):
             stays at chance and the demonstrations are unimodal given the history (measurements in
             ``docs/results.md``).
         imle_distance: d(., .) of eq. imle_nearest, mean over the chunk in normalised action space.
-        generator_dim, generator_blocks: width and depth of the FiLM residual MLP generator G (eq. imle_samples).
+            Also the loss of the regression ablation (``action_generator="regression"``).
+        generator_dim, generator_blocks: width and depth of the FiLM residual MLP generator G (eq. imle_samples),
+            and of the denoiser of the diffusion and flow-matching heads.
+        action_generator: what maps c_t to an action chunk. ``"imle"``: the paper's implicit generator G(z_t, c_t)
+            trained by nearest-sample matching (eq. imle_objective_nearest). Ablations: ``"regression"``, the same
+            network fed the zero latent and trained by the mean of d(., .) (a deterministic regression head);
+            ``"diffusion"``, a denoising-diffusion head on the chunk conditioned on c_t (DDIM, epsilon prediction,
+            diffusers' scheduler; extra ``[ablations]``); ``"flow_matching"``, a flow-matching head on the chunk
+            conditioned on c_t (diffusers' Euler scheduler; extra ``[ablations]``).
+        use_bridge: refine the generated chunk q_0 with the second-order bridge (eq. symplectic_euler); False
+            executes q_0 itself ("w/o SB"). The diffusion and flow-matching heads need False.
         bridge_hidden_dim: width of the acceleration field f_psi.
-        bridge_sigma_max: sigma_max of the quartic schedule (eq. quartic_sigma).
+        bridge_sigma_max: sigma_max, the peak of the bridge's noise schedule (eq. quartic_sigma).
+        bridge_noise_schedule: sigma(s) of the noisy bridge states in training (eq. noisy_bridge): ``"quartic"``, the
+            paper's (eq. quartic_sigma), or ``"first_order"``, the paper's "first-order schedule" ablation
+            (eq. first_order_sigma), which breaks the velocity half of eq. noise_boundary.
         bridge_kp, bridge_kd: Kp, Kd of the target acceleration (eq. target_acc).
-        bridge_steps: N integration steps at inference (eq. symplectic_euler).
+        bridge_steps: N integration steps at inference (eq. symplectic_euler); can be changed at evaluation
+            (``lerobot-eval --policy.path=... --policy.bridge_steps=3``), as in the paper's step table.
+        bridge_time_grid: where in each integration step the field is evaluated (eq. symplectic_euler):
+            ``"exact_landing"``, s_r = (r + c_N) / N (ours, lands on q_1 for the spline field), or ``"left"``,
+            s_r = r / N (the reference code's). Used by L_BC in training and at inference.
+        denoising_steps: sampling steps of the diffusion and flow-matching heads at inference (LeRobot's
+            ``num_inference_steps``); can be changed at evaluation like ``bridge_steps``.
+        diffusion_train_timesteps: K_train, the discrete timesteps of the diffusion head's forward process
+            (LeRobot's ``num_train_timesteps``).
         acc_loss_weight, bc_loss_weight: lambda_acc, lambda_bc of eq. total_loss.
-        latent_alpha, latent_theta: alpha, theta of the AR(2) latent (eq. latent_ar2).
+        latent_alpha, latent_theta: alpha, theta of the AR(2) latent (eq. latent_ar2). The latent z_t feeds the
+            IMLE generator, or is the initial noise of the diffusion and flow-matching heads; the regression
+            head draws none.
+
+    The paper's ALOHA insertion ablation (50 demonstrations, 50 trials; ``docs/method.md``, "Ablations") as
+    combinations of these fields, every row with the same tokenizer, SSM and c_t:
+
+        paper row (action head, success)              action_generator  use_bridge  bridge_noise_schedule
+        Chronos (IMLE prior + SB, quartic, 90%)        imle              true        quartic
+        w/o IMLE/SB (regression, 76%)                  regression        false       -
+        w/ diffusion (66%)                             diffusion         false       -
+        w/ flow (flow matching, 72%)                   flow_matching     false       -
+        w/o SB (IMLE, 86%)                             imle              false       -
+        w/o IMLE (regression prior + SB, 84%)          regression        true        quartic
+        w/ first-order schedule (72%)                  imle              true        first_order
+
+    The paper's step table (N = 1..15) is one trained checkpoint evaluated at several ``bridge_steps``;
+    ``bridge_time_grid="left"`` is the reference code's integrator beside ours.
     """
 
     # Episodes and action chunks.
@@ -111,13 +149,21 @@ class ChronosConfig(PreTrainedConfig):
     imle_distance: Literal["l1", "l2"] = "l2"
     generator_dim: int = 512
     generator_blocks: int = 4
+    action_generator: Literal["imle", "regression", "diffusion", "flow_matching"] = "imle"
+    use_bridge: bool = True
 
     # Second-order bridge.
     bridge_hidden_dim: int = 512
     bridge_sigma_max: float = 0.03
+    bridge_noise_schedule: Literal["quartic", "first_order"] = "quartic"
     bridge_kp: float = 4.0
     bridge_kd: float = 4.0
     bridge_steps: int = 5
+    bridge_time_grid: Literal["exact_landing", "left"] = "exact_landing"
+
+    # Diffusion and flow-matching heads (ablations).
+    denoising_steps: int = 10
+    diffusion_train_timesteps: int = 100
 
     # Loss.
     acc_loss_weight: float = 0.1
@@ -156,6 +202,8 @@ class ChronosConfig(PreTrainedConfig):
             "generator_blocks": self.generator_blocks,
             "bridge_hidden_dim": self.bridge_hidden_dim,
             "bridge_steps": self.bridge_steps,
+            "denoising_steps": self.denoising_steps,
+            "diffusion_train_timesteps": self.diffusion_train_timesteps,
         }
         for name, value in positive_ints.items():
             if not isinstance(value, int) or value < 1:
@@ -205,6 +253,50 @@ class ChronosConfig(PreTrainedConfig):
             raise ValueError(
                 f"Loss weights must be non-negative, got acc={self.acc_loss_weight}, bc={self.bc_loss_weight}."
             )
+        self._check_action_generation()
+
+    def _check_action_generation(self) -> None:
+        """The ablation fields take one of their values, and only in combinations that mean something."""
+        choices = {
+            "action_generator": self.action_generator,
+            "bridge_noise_schedule": self.bridge_noise_schedule,
+            "bridge_time_grid": self.bridge_time_grid,
+        }
+        for name, value in choices.items():
+            allowed = get_args(self.__dataclass_fields__[name].type)
+            if value not in allowed:
+                raise ValueError(f"`{name}` must be one of {list(allowed)}, got {value!r}.")
+        if self.denoises and self.use_bridge:
+            raise ValueError(
+                f"action_generator={self.action_generator!r} generates the chunk itself, and the bridge refines an "
+                "IMLE or regression prior only; add --policy.use_bridge=false (the paper's "
+                f"\"Chronos w/ {'diffusion' if self.action_generator == 'diffusion' else 'flow'}\")."
+            )
+        if not self.use_bridge:
+            for name, value, default in (
+                ("bridge_noise_schedule", self.bridge_noise_schedule, "quartic"),
+                ("bridge_time_grid", self.bridge_time_grid, "exact_landing"),
+            ):
+                if value != default:
+                    raise ValueError(
+                        f"{name}={value!r} does nothing with use_bridge=false; leave it at {default!r} or set "
+                        "use_bridge=true."
+                    )
+        if self.action_generator == "diffusion" and self.denoising_steps > self.diffusion_train_timesteps:
+            raise ValueError(
+                f"`denoising_steps` ({self.denoising_steps}) cannot exceed `diffusion_train_timesteps` "
+                f"({self.diffusion_train_timesteps}): DDIM samples a subset of the training timesteps."
+            )
+
+    @property
+    def denoises(self) -> bool:
+        """True for the diffusion and flow-matching heads, which generate the chunk from noise by iterated denoising."""
+        return self.action_generator in ("diffusion", "flow_matching")
+
+    @property
+    def draws_latent(self) -> bool:
+        """Whether deployment draws the AR(2) latent z_t (eq. latent_ar2): every generator except regression."""
+        return self.action_generator != "regression"
 
     # --- Features -----------------------------------------------------------------------------------
 

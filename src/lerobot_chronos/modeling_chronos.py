@@ -6,6 +6,10 @@
     q_0 = G(z_t, c_t)                        imle.py          (eq. imle_generator)
     q_hat = B(q_0, x_t)                      bridge.py        (eq. symplectic_euler)
 
+The ablations of the paper's ALOHA table swap the last two lines (``ChronosConfig.action_generator``,
+``use_bridge``): q_0 = G(0, c_t) (regression), no bridge (q_hat = q_0), or a diffusion or flow-matching head that
+generates the chunk from z_t and c_t (denoising.py).
+
 Training: every sample is one whole episode (see ``episodes_from_windows``); the loss of eq. total_loss is
 taken at every valid step and back-propagated through the whole SSM graph (eq. full_temporal_gradient).
 Deployment: the policy keeps, per batch row, the SSM caches, the AR(2) latent (eq. latent_ar2) and the
@@ -26,6 +30,7 @@ from torch import Tensor, nn
 
 from lerobot_chronos.bridge import AccelerationField, integrate_bridge, noisy_bridge_state, target_acceleration
 from lerobot_chronos.configuration_chronos import OBS_POINT_CLOUD, ChronosConfig
+from lerobot_chronos.denoising import ChunkDenoiser, DiffusionHead, FlowMatchingHead
 from lerobot_chronos.feature_cache import FeatureCache
 from lerobot_chronos.imle import ChunkGenerator, nearest_candidate, sample_candidates
 from lerobot_chronos.latent import LatentState, init_latent, latent_ar2_step
@@ -140,10 +145,18 @@ class ChronosModel(nn.Module):
             chunk_size=config.ssm_scan_chunk_size,
         )
         self.condition = HistoryCondition(config.token_dim, config.condition_dim)
-        self.generator = ChunkGenerator(
-            action_dim, config.chunk_size, config.condition_dim, config.generator_dim, config.generator_blocks
-        )
-        self.field = AccelerationField(action_dim, config.chunk_size, config.token_dim, config.bridge_hidden_dim)
+        sizes = (action_dim, config.chunk_size, config.condition_dim, config.generator_dim, config.generator_blocks)
+        if config.denoises:
+            denoiser = ChunkDenoiser(*sizes)
+            self.denoising_head = (
+                DiffusionHead(denoiser, config.diffusion_train_timesteps)
+                if config.action_generator == "diffusion"
+                else FlowMatchingHead(denoiser)
+            )
+        else:
+            self.generator = ChunkGenerator(*sizes)
+        if config.use_bridge:
+            self.field = AccelerationField(action_dim, config.chunk_size, config.token_dim, config.bridge_hidden_dim)
 
     def context(self, x: Tensor) -> Tensor:
         """y = S(x) (B, T, d) over the whole episode from the zero state, causal; with ``markovian``, each step's
@@ -154,7 +167,25 @@ class ChronosModel(nn.Module):
 
     def refine(self, q0: Tensor, x: Tensor) -> Tensor:
         """B_psi(q_0, x_t): integrate the learned acceleration field from (q_0, v=0) (eq. symplectic_euler)."""
-        return integrate_bridge(lambda q, v, s: self.field(q, v, s, x), q0, self.config.bridge_steps)
+        return integrate_bridge(
+            lambda q, v, s: self.field(q, v, s, x), q0, self.config.bridge_steps, self.config.bridge_time_grid
+        )
+
+    def prior(self, c: Tensor, z: Tensor | None) -> Tensor:
+        """q_0 = G(z_t, c_t) (eq. inference_q0_ar2), (B, H, A); z = None feeds G the zero latent, the deterministic
+        regression head of the ablations (``action_generator="regression"``)."""
+        if z is None:
+            z = c.new_zeros(c.shape[0], self.generator.horizon, self.generator.action_dim)  # (B, H, A)
+        return self.generator(z, c)
+
+    def act(self, c: Tensor, x: Tensor, z: Tensor | None) -> Tensor:
+        """The executed chunk (B, H, A) from c_t, x_t and the latent z_t (None for regression): the bridge's
+        q_hat = B(q_0, x_t), or q_0 itself without the bridge, or the denoising head's sample from z_t."""
+        cfg = self.config
+        if cfg.denoises:
+            return self.denoising_head.sample(z, c, cfg.denoising_steps)
+        q0 = self.prior(c, z)
+        return self.refine(q0, x) if cfg.use_bridge else q0
 
     def loss(
         self,
@@ -167,6 +198,8 @@ class ChronosModel(nn.Module):
 
         observations: key -> (B, T, ...); chunks: (B, T, H, A) expert chunks q*_t; valid: (B, T);
         image_features: camera key -> cached F_t (B, T, M, d_f) for the cameras not in ``observations``.
+        The ablations (``ChronosConfig.action_generator``, ``use_bridge``) replace L_IMLE by the regression loss
+        d(G(0, c_t), q*_t), drop the bridge's terms, or take the denoising head's loss alone.
         """
         cfg = self.config
         x = self.tokenizer(observations, image_features)  # (B, T, d)
@@ -174,27 +207,37 @@ class ChronosModel(nn.Module):
         c = self.condition(y, x)  # (B, T, d_c)
         x_v, c_v, q_star = x[valid], c[valid], chunks[valid]  # (n, d), (n, d_c), (n, H, A)
 
-        candidates = sample_candidates(self.generator, c_v, cfg.imle_samples)  # (n, K, H, A)  eq. imle_samples
-        _, q0, imle_distance = nearest_candidate(candidates, q_star, metric=cfg.imle_distance)  # eq. imle_nearest
-        loss_imle = imle_distance.mean()  # eq. imle_objective_nearest
+        if cfg.denoises:
+            loss_denoising = self.denoising_head.loss(q_star, c_v)
+            return loss_denoising, {"loss_denoising": loss_denoising.item()}
+        if cfg.action_generator == "imle":
+            candidates = sample_candidates(self.generator, c_v, cfg.imle_samples)  # (n, K, H, A)  eq. imle_samples
+            _, q0, distance = nearest_candidate(candidates, q_star, metric=cfg.imle_distance)  # eq. imle_nearest
+            draw, prior_name = candidates[:, 0], "loss_imle"
+        else:  # regression: the one deterministic candidate G(0, c_t), its distance to q*_t as the loss
+            draw, prior_name = self.prior(c_v, None), "loss_regression"  # (n, H, A)
+            _, q0, distance = nearest_candidate(draw[:, None], q_star, metric=cfg.imle_distance)
+        loss_prior = distance.mean()  # eq. imle_objective_nearest for IMLE
+        if not cfg.use_bridge:
+            return loss_prior, {prior_name: loss_prior.item()}
 
         # Bridge from the chosen prior (eq. noisy_bridge, target_acc, acc_loss). q_0 is detached: the bridge
         # refines the prior, it does not train the generator.
         q0 = q0.detach()
         s = torch.rand(q0.shape[0], device=q0.device, dtype=q0.dtype)
         noise = torch.randn_like(q0)
-        q_s, v_s = noisy_bridge_state(q0, q_star, s, noise, cfg.bridge_sigma_max)
+        q_s, v_s = noisy_bridge_state(q0, q_star, s, noise, cfg.bridge_sigma_max, cfg.bridge_noise_schedule)
         a_target = target_acceleration(q_s, v_s, s, q0, q_star, cfg.bridge_kp, cfg.bridge_kd)
         loss_acc = F.mse_loss(self.field(q_s, v_s, s, x_v), a_target)
 
         # L_BC of eq. bc_loss on the integrated chunk q_hat. Deviation: the integration starts from the first
         # candidate, an unselected draw of G like the single sample used at deployment, not from the nearest
         # one (which is unknowable at deployment); detached so BC cannot collapse the generator's modes.
-        q_hat = self.refine(candidates[:, 0].detach(), x_v)
+        q_hat = self.refine(draw.detach(), x_v)
         loss_bc = F.l1_loss(q_hat, q_star)
 
-        total = loss_imle + cfg.acc_loss_weight * loss_acc + cfg.bc_loss_weight * loss_bc
-        info = {"loss_imle": loss_imle.item(), "loss_acc": loss_acc.item(), "loss_bc": loss_bc.item()}
+        total = loss_prior + cfg.acc_loss_weight * loss_acc + cfg.bc_loss_weight * loss_bc
+        info = {prior_name: loss_prior.item(), "loss_acc": loss_acc.item(), "loss_bc": loss_bc.item()}
         return total, info
 
 
@@ -247,6 +290,7 @@ class ChronosPolicy(PreTrainedPolicy):
         self._latent: LatentState | None = None
         self._batch_size: int | None = None
         self._last_step: ControlStep | None = None
+        self._last_chunk: Tensor | None = None
         self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
         self._ensembler = (
             ACTTemporalEnsembler(self.config.temporal_ensemble_coeff, self.config.chunk_size)
@@ -294,6 +338,13 @@ class ChronosPolicy(PreTrainedPolicy):
         ``reset()``: what an analysis of the memory reads, e.g. at aliased moments."""
         return self._last_step
 
+    @property
+    def last_chunk(self) -> Tensor | None:
+        """The latest generated chunk (B, H, A) in normalised units, None after ``reset()``: a new tensor whenever a
+        chunk is generated (every control step with temporal ensembling, when the queue runs empty otherwise); what
+        the chunk-boundary jump of ``lerobot_chronos.smoothness`` compares."""
+        return self._last_chunk
+
     # --- Deployment internals --------------------------------------------------------------------------
 
     def _observe(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
@@ -318,13 +369,23 @@ class ChronosPolicy(PreTrainedPolicy):
         return x, y
 
     def _generate(self, x: Tensor, y: Tensor, noise: Tensor | None) -> Tensor:
-        """q_0 = G(z_t, Gamma(y_t, x_t)) with the AR(2) latent, then the bridge (eq. inference_q0_ar2)."""
-        shape = (x.shape[0], self.config.chunk_size, self.config.action_feature.shape[0])
-        if self._latent is None:
-            self._latent = init_latent(shape, device=x.device, dtype=x.dtype)
-        self._latent = latent_ar2_step(self._latent, self.config.latent_alpha, self.config.latent_theta, noise=noise)
-        q0 = self.model.generator(self._latent.z, self.model.condition(y, x))  # (B, H, A)
-        return self.model.refine(q0, x)
+        """q_0 = G(z_t, Gamma(y_t, x_t)) with the AR(2) latent, then the bridge (eq. inference_q0_ar2), or the
+        ablation's chunk (``ChronosModel.act``); the regression head draws no latent."""
+        c = self.model.condition(y, x)  # (B, d_c)
+        z = None
+        if self.config.draws_latent:
+            shape = (x.shape[0], self.config.chunk_size, self.config.action_feature.shape[0])
+            if self._latent is None:
+                self._latent = init_latent(shape, device=x.device, dtype=x.dtype)
+            self._latent = latent_ar2_step(self._latent, self.config.latent_alpha, self.config.latent_theta, noise=noise)
+            z = self._latent.z
+        elif noise is not None:
+            raise ValueError(
+                "action_generator='regression' is deterministic and draws no latent: call select_action / "
+                "predict_action_chunk without `noise`."
+            )
+        self._last_chunk = self.model.act(c, x, z)  # (B, H, A)
+        return self._last_chunk
 
     # --- Input checks -------------------------------------------------------------------------------------
 

@@ -21,3 +21,15 @@ CPU_PRESET = {
     "max_episode_length": 400,
 }
 
+
+# The ablations of the paper's ALOHA insertion table (tab. aloha_ablation), each as the ChronosConfig fields it sets
+# over the full model's (IMLE prior + second-order bridge with the quartic schedule, 90% in the paper); the mapping
+# is explained in ChronosConfig's docstring and docs/method.md, "Ablations". Key: the paper's row and success.
+ALOHA_ABLATIONS = {
+    "regression": {"action_generator": "regression", "use_bridge": False},  # "w/o IMLE/SB", regression, 76%
+    "diffusion": {"action_generator": "diffusion", "use_bridge": False},  # "w/ diffusion", 66%
+    "flow_matching": {"action_generator": "flow_matching", "use_bridge": False},  # "w/ flow", 72%
+    "no_bridge": {"use_bridge": False},  # "w/o SB", IMLE alone, 86%
+    "regression_prior": {"action_generator": "regression"},  # "w/o IMLE", regression prior + SB, 84%
+    "first_order_schedule": {"bridge_noise_schedule": "first_order"},  # "w/ first-order schedule", 72%
+}

@@ -1,0 +1,194 @@
+"""Success and smoothness of every evaluated episode: ``lerobot-eval``'s own rollouts, with the executed actions
+and (for Chronos) every generated chunk kept, reduced by ``lerobot_chronos.smoothness`` to the mean absolute jerk
+and the chunk-boundary jump of each episode, beside its success.
+
+It takes ``lerobot-eval``'s flags: any ``lerobot-eval`` command line runs here with ``lerobot-eval`` replaced by
+``python -m benchmarks.smoothness``, and ``--policy.*`` flags override the checkpoint's config as they do there
+(e.g. ``--policy.bridge_steps=3``):
+
+    .venv/bin/python -m benchmarks.smoothness --policy.path=outputs/train/chronos/checkpoints/last/pretrained_model \
+        --env.type=chronos_aloha --env.task=insertion --eval.n_episodes=50 --eval.batch_size=10 --seed=1000 \
+        --output_dir=outputs/eval/insertion_smoothness
+
+Envs, policy and processors are built as ``lerobot-eval`` builds them, after the same ``set_seed(--seed)``, and the
+batches of episodes get the same env seeds, so the episodes and their successes are those ``lerobot-eval``
+reports for the same flags (no videos are rendered). Writes ``<output_dir>/smoothness.json``: every episode's
+seed, success, sum of rewards, steps, mean absolute jerk and chunk-boundary jump, and their means. Actions are
+normalised by the mean and standard deviation of the checkpoint's action statistics, whatever the policy's own
+normalisation mode, so that policies trained on the same data compare on one scale. Only policies that expose
+``last_chunk`` (Chronos) report the chunk jump; for others it is null.
+"""
+
+import json
+import logging
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+
+import einops
+import torch
+from lerobot.configs import parser
+from lerobot.configs.eval import EvalPipelineConfig
+from lerobot.envs import close_envs, make_env, make_env_pre_post_processors
+from lerobot.policies import make_policy, make_pre_post_processors
+from lerobot.processor import UnnormalizerProcessorStep
+from lerobot.scripts.lerobot_eval import rollout
+from lerobot.utils.constants import ACTION
+from lerobot.utils.import_utils import register_third_party_plugins
+from lerobot.utils.random_utils import set_seed
+from lerobot.utils.utils import init_logging
+
+from lerobot_chronos.smoothness import chunk_boundary_jump, mean_absolute_jerk, normalise_actions
+
+RESULT_FILE = "smoothness.json"
+
+
+class ChunkRecorder:
+    """Called by ``rollout`` after every ``select_action`` (its ``predicted_latents_callback``): keeps each chunk the
+    policy generated, (B, H, A) in normalised units, with the control step it was generated at."""
+
+    def __init__(self):
+        self.steps: list[int] = []
+        self.chunks: list[torch.Tensor] = []
+        self._step = 0
+        self._last: torch.Tensor | None = None
+
+    def __call__(self, policy) -> None:
+        chunk = getattr(policy, "last_chunk", None)
+        if chunk is not None and chunk is not self._last:
+            self.steps.append(self._step)
+            self.chunks.append(chunk.detach().to("cpu", torch.float64).clone())
+            self._last = chunk
+        self._step += 1
+
+    def of_episode(self, row: int, last_step: int) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """The chunks of batch row ``row`` generated up to ``last_step``: (N, H, A) and their steps (N,)."""
+        kept = [i for i, step in enumerate(self.steps) if step <= last_step]
+        if not kept:
+            return None
+        return torch.stack([self.chunks[i][row] for i in kept]), torch.tensor([self.steps[i] for i in kept])
+
+
+def action_statistics(postprocessor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(mean, std) of the action in the checkpoint's statistics, read from its postprocessor's unnormaliser."""
+    for step in postprocessor.steps:
+        if isinstance(step, UnnormalizerProcessorStep) and ACTION in (step.stats or {}):
+            stats = step.stats[ACTION]
+            return torch.as_tensor(stats["mean"], dtype=torch.float64), torch.as_tensor(stats["std"], dtype=torch.float64)
+    raise KeyError(f"The postprocessor has no `{ACTION}` statistics to normalise executed actions with.")
+
+
+def smoothness_from_rollout(
+    rollout_data: dict, chunks: ChunkRecorder, action_mean: torch.Tensor, action_std: torch.Tensor
+) -> list[dict]:
+    """One dict per episode of a batched ``lerobot_eval.rollout``: success and sum of rewards as ``eval_policy``
+    counts them, steps executed, mean absolute jerk of the executed actions and chunk-boundary jump of the
+    generated chunks (``lerobot_chronos.smoothness``; None where undefined)."""
+    done = rollout_data["done"]  # (B, S), cumulative
+    n_steps = done.shape[1]
+    done_indices = torch.argmax(done.to(int), dim=1)  # (B,) the first done step
+    # eval_policy's mask, which keeps one step past the first done one.
+    mask = (torch.arange(n_steps) <= einops.repeat(done_indices + 1, "b -> b s", s=n_steps)).int()  # (B, S)
+    successes = einops.reduce(rollout_data["success"] * mask, "b n -> b", "any")
+    sum_rewards = einops.reduce(rollout_data["reward"] * mask, "b n -> b", "sum")
+    episodes = []
+    for row, last in enumerate(done_indices.tolist()):
+        executed = normalise_actions(rollout_data[ACTION][row, : last + 1].double(), action_mean, action_std)  # (T, A)
+        episode_chunks = chunks.of_episode(row, last)
+        episodes.append({
+            "success": bool(successes[row]),
+            "sum_reward": float(sum_rewards[row]),
+            "steps": last + 1,
+            "mean_abs_jerk": mean_absolute_jerk(executed),
+            "chunk_jump": None if episode_chunks is None else chunk_boundary_jump(*episode_chunks),
+        })
+    return episodes
+
+
+def evaluate(env, policy, env_preprocessor, env_postprocessor, preprocessor, postprocessor, n_episodes: int,
+             start_seed: int | None) -> list[dict]:
+    """``n_episodes`` episodes in batches of the vector env's size, seeded as ``lerobot_eval.eval_policy`` seeds
+    them; each episode's dict from ``smoothness_from_rollout`` plus its index and seed."""
+    mean, std = action_statistics(postprocessor)
+    policy.eval()
+    episodes = []
+    for batch_ix in range(-(-n_episodes // env.num_envs)):
+        seeds = None if start_seed is None else list(range(start_seed + batch_ix * env.num_envs,
+                                                           start_seed + (batch_ix + 1) * env.num_envs))
+        chunks = ChunkRecorder()
+        data = rollout(env, policy, env_preprocessor, env_postprocessor, preprocessor, postprocessor, seeds=seeds,
+                       predicted_latents_callback=chunks)
+        for row, episode in enumerate(smoothness_from_rollout(data, chunks, mean, std)):
+            episodes.append({"episode_ix": len(episodes), "seed": None if seeds is None else seeds[row], **episode})
+    return episodes[:n_episodes]
+
+
+def _mean(values: list) -> float | None:
+    values = [v for v in values if v is not None]
+    return sum(values) / len(values) if values else None
+
+
+def summary(episodes: list[dict]) -> dict:
+    """Success rate (percent, as lerobot-eval's pc_success) and the per-episode means of the two metrics."""
+    return {
+        "n_episodes": len(episodes),
+        "pc_success": 100.0 * sum(e["success"] for e in episodes) / len(episodes),
+        "mean_abs_jerk": _mean([e["mean_abs_jerk"] for e in episodes]),
+        "chunk_jump": _mean([e["chunk_jump"] for e in episodes]),
+    }
+
+
+@parser.wrap()
+def evaluate_main(cfg: EvalPipelineConfig) -> dict:
+    """``lerobot_eval.eval_main``'s set-up (seed, envs, policy, processors), then ``evaluate`` on every task."""
+    set_seed(cfg.seed)
+    envs = make_env(cfg.env, n_envs=cfg.eval.batch_size, use_async_envs=cfg.eval.use_async_envs,
+                    trust_remote_code=cfg.trust_remote_code)
+    policy = make_policy(cfg=cfg.policy, env_cfg=cfg.env, rename_map=cfg.rename_map)
+    policy.eval()
+    preprocessor_overrides = {
+        "device_processor": {"device": str(policy.config.device)},
+        "rename_observations_processor": {"rename_map": cfg.rename_map},
+    }
+    preprocessor, postprocessor = make_pre_post_processors(
+        policy_cfg=cfg.policy, pretrained_path=cfg.policy.pretrained_path, preprocessor_overrides=preprocessor_overrides
+    )
+    env_preprocessor, env_postprocessor = make_env_pre_post_processors(env_cfg=cfg.env, policy_cfg=cfg.policy)
+    episodes = []
+    with torch.no_grad():
+        for task_group, tasks in envs.items():
+            for task_id, env in tasks.items():
+                for episode in evaluate(env, policy, env_preprocessor, env_postprocessor, preprocessor, postprocessor,
+                                        cfg.eval.n_episodes, cfg.seed):
+                    episodes.append({"task_group": task_group, "task_id": task_id, **episode})
+    close_envs(envs)
+    result = {"command": " ".join(sys.argv), "units": "normalised actions (action mean/std), per control step",
+              "overall": summary(episodes), "per_episode": episodes}
+    out = Path(cfg.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / RESULT_FILE).write_text(json.dumps(result, indent=2))
+    logging.info("Success and smoothness: %s (%s)", result["overall"], out / RESULT_FILE)
+    return result
+
+
+@contextmanager
+def _command_line(argv: list[str] | None):
+    """LeRobot's parser and EvalPipelineConfig read the command line from sys.argv: give them ``argv``."""
+    saved = sys.argv
+    if argv is not None:
+        sys.argv = [saved[0], *argv]
+    try:
+        yield
+    finally:
+        sys.argv = saved
+
+
+def main(argv: list[str] | None = None) -> dict:
+    with _command_line(argv):
+        init_logging()
+        register_third_party_plugins()
+        return evaluate_main()
+
+
+if __name__ == "__main__":
+    main()

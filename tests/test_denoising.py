@@ -1,0 +1,116 @@
+"""Tests for lerobot_chronos.denoising: the diffusion and flow-matching heads' losses against their closed forms,
+and their samplers, given the exact denoiser of a single target chunk, landing on that chunk."""
+
+import sys
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from lerobot_chronos.denoising import ChunkDenoiser, DiffusionHead, FlowMatchingHead
+
+B, H, A, COND = 3, 4, 2, 5
+
+
+def _denoiser():
+    torch.manual_seed(0)
+    return ChunkDenoiser(action_dim=A, horizon=H, cond_dim=COND, hidden_dim=16, n_blocks=2)
+
+
+def _target_and_cond():
+    g = torch.Generator().manual_seed(1)
+    return torch.randn(B, H, A, generator=g), torch.randn(B, COND, generator=g)
+
+
+class Oracle(torch.nn.Module):
+    """The exact minimiser of a head's loss when the data is one chunk q* per condition."""
+
+    def __init__(self, target, output):
+        super().__init__()
+        self.target, self.output = target, output
+
+    def forward(self, sample, tau, cond):
+        return self.output(sample, tau, self.target)
+
+
+def test_diffusion_loss_is_the_epsilon_error_of_ddpm_forward_process():
+    head = DiffusionHead(_denoiser(), train_timesteps=100)
+    target, cond = _target_and_cond()
+    torch.manual_seed(2)
+    loss = head.loss(target, cond)
+    torch.manual_seed(2)
+    noise = torch.randn_like(target)
+    k = torch.randint(0, 100, (B,))
+    abar = head.scheduler.alphas_cumprod[k].view(B, 1, 1)
+    noisy = abar.sqrt() * target + (1 - abar).sqrt() * noise
+    torch.testing.assert_close(loss, F.mse_loss(head.denoiser(noisy, k / 100, cond), noise))
+
+
+def test_flow_matching_loss_is_the_velocity_error_of_the_straight_path():
+    head = FlowMatchingHead(_denoiser())
+    target, cond = _target_and_cond()
+    torch.manual_seed(2)
+    loss = head.loss(target, cond)
+    torch.manual_seed(2)
+    noise = torch.randn_like(target)
+    sigma = torch.rand(B)
+    noisy = sigma.view(B, 1, 1) * noise + (1 - sigma.view(B, 1, 1)) * target
+    torch.testing.assert_close(loss, F.mse_loss(head.denoiser(noisy, sigma, cond), noise - target))
+
+
+@pytest.mark.parametrize("n_steps", [1, 3, 10])
+def test_ddim_with_the_exact_noise_prediction_lands_on_the_target(n_steps):
+    """eps*(x, k) = (x - sqrt(abar_k) q*) / sqrt(1 - abar_k): DDIM (eta = 0) recovers q* from any start."""
+    target, cond = _target_and_cond()
+    head = DiffusionHead(_denoiser(), train_timesteps=100)
+    abar = head.scheduler.alphas_cumprod
+
+    def exact_eps(sample, tau, q):
+        a = abar[(tau * 100).round().long()].view(-1, 1, 1)
+        return (sample - a.sqrt() * q) / (1 - a).sqrt()
+
+    head.denoiser = Oracle(target, exact_eps)
+    out = head.sample(torch.randn(B, H, A, generator=torch.Generator().manual_seed(3)), cond, n_steps)
+    torch.testing.assert_close(out, target, atol=1e-4, rtol=0)
+    assert len(head.scheduler.timesteps) == n_steps
+
+
+@pytest.mark.parametrize("n_steps", [1, 3, 10])
+def test_flow_matching_euler_with_the_exact_velocity_lands_on_the_target(n_steps):
+    """v*(x, sigma) = (x - q*) / sigma, the velocity the loss's target noise - q* has on the path through q*."""
+    target, cond = _target_and_cond()
+    head = FlowMatchingHead(_denoiser())
+    head.denoiser = Oracle(target, lambda sample, sigma, q: (sample - q) / sigma.view(-1, 1, 1))
+    out = head.sample(torch.randn(B, H, A, generator=torch.Generator().manual_seed(3)), cond, n_steps)
+    torch.testing.assert_close(out, target, atol=1e-5, rtol=0)
+
+
+def test_samplers_are_deterministic_given_the_initial_noise():
+    target, cond = _target_and_cond()
+    noise = torch.randn(B, H, A, generator=torch.Generator().manual_seed(4))
+    for head in (DiffusionHead(_denoiser(), train_timesteps=100), FlowMatchingHead(_denoiser())):
+        torch.manual_seed(0)
+        a = head.sample(noise, cond, 4)
+        torch.manual_seed(123)
+        torch.testing.assert_close(head.sample(noise, cond, 4), a, atol=0, rtol=0)
+        assert not torch.equal(head.sample(noise + 1.0, cond, 4), a)
+
+
+def test_denoiser_shapes_and_bad_inputs():
+    denoiser = _denoiser()
+    target, cond = _target_and_cond()
+    assert denoiser(target, torch.rand(B), cond).shape == (B, H, A)
+    with pytest.raises(ValueError, match="sample must have shape"):
+        denoiser(target[:, :3], torch.rand(B), cond)
+    with pytest.raises(ValueError, match="tau must have shape"):
+        denoiser(target, torch.rand(B, 1), cond)
+    with pytest.raises(ValueError, match="cond must have shape"):
+        denoiser(target, torch.rand(B), cond[:, :4])
+    with pytest.raises(ValueError, match="hidden_dim must be even"):
+        ChunkDenoiser(action_dim=A, horizon=H, cond_dim=COND, hidden_dim=15, n_blocks=1)
+
+
+def test_missing_diffusers_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "diffusers", None)  # import diffusers now raises ImportError
+    with pytest.raises(ImportError, match=r"lerobot_policy_chronos\[ablations\]"):
+        FlowMatchingHead(_denoiser())

@@ -1,0 +1,88 @@
+"""Tests for lerobot_chronos.smoothness against closed forms, and for benchmarks.smoothness's reduction of a
+batched rollout (episode ends, success as lerobot-eval counts it, the chunks of each episode)."""
+
+import pytest
+import torch
+from lerobot.configs.types import FeatureType, NormalizationMode, PolicyFeature
+from lerobot.processor import PolicyProcessorPipeline, UnnormalizerProcessorStep
+from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
+from lerobot.utils.constants import ACTION
+
+from benchmarks.smoothness import ChunkRecorder, action_statistics, smoothness_from_rollout, summary
+from lerobot_chronos.smoothness import chunk_boundary_jump, mean_absolute_jerk, normalise_actions
+
+F64 = torch.float64
+
+
+def test_jerk_of_polynomials():
+    t = torch.arange(20, dtype=F64)[:, None]  # (T, 1)
+    quadratic = 2.0 + 3.0 * t - 0.5 * t**2
+    assert mean_absolute_jerk(torch.cat([quadratic, -quadratic], dim=1)) == pytest.approx(0.0, abs=1e-9)
+    cubic = torch.cat([0.1 * t**3, -0.3 * t**3 + t**2], dim=1)  # third differences 0.6 and -1.8
+    assert mean_absolute_jerk(cubic) == pytest.approx((0.6 + 1.8) / 2, abs=1e-9)
+    assert mean_absolute_jerk(cubic[:3]) is None
+    with pytest.raises(ValueError, match=r"actions must have shape \(T, A\)"):
+        mean_absolute_jerk(cubic[:, 0])
+
+
+def test_chunk_jump_is_the_change_of_plan_for_the_same_step():
+    """Chunk i, generated at step t_i, plans f(t_i + j) + offset_i: consecutive chunks disagree by the change of
+    offset, whatever the gap k < H between them."""
+    horizon, steps = 4, torch.tensor([0, 1, 2, 5, 8, 20])  # gaps 1, 1, 3, 3 and 12 (no overlap)
+    offsets = torch.tensor([0.0, 0.5, 0.5, -1.0, 1.0, 7.0], dtype=F64)
+    plan = lambda t: torch.stack([torch.sin(t), t**2], dim=-1)  # noqa: E731  (..., A = 2)
+    chunks = torch.stack([plan(s + torch.arange(horizon, dtype=F64)) + o for s, o in zip(steps, offsets)])
+    assert chunk_boundary_jump(chunks, steps) == pytest.approx((0.5 + 0.0 + 1.5 + 2.0) / 4, abs=1e-12)
+    assert chunk_boundary_jump(chunks - offsets[:, None, None], steps) == pytest.approx(0.0, abs=1e-12)
+    assert chunk_boundary_jump(chunks[4:], steps[4:]) is None  # 12 steps apart share no step
+    with pytest.raises(ValueError, match="steps must increase"):
+        chunk_boundary_jump(chunks[:2], torch.tensor([3, 3]))
+
+
+def _unnormaliser(mean, std) -> UnnormalizerProcessorStep:
+    return UnnormalizerProcessorStep(
+        features={ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(2,))},
+        norm_map={FeatureType.ACTION: NormalizationMode.MEAN_STD},
+        stats={ACTION: {"mean": mean, "std": std}},
+    )
+
+
+def test_normalisation_inverts_lerobots_unnormaliser_with_the_checkpoints_statistics():
+    mean, std = torch.tensor([1.0, -2.0]), torch.tensor([0.5, 3.0])
+    step = _unnormaliser(mean, std)
+    normalised = torch.randn(5, 2, generator=torch.Generator().manual_seed(0))
+    raw = transition_to_policy_action(step(policy_action_to_transition(normalised)))
+    read_mean, read_std = action_statistics(PolicyProcessorPipeline(steps=[step]))
+    torch.testing.assert_close(normalise_actions(raw.double(), read_mean, read_std), normalised.double())
+    with pytest.raises(KeyError, match="no `action` statistics"):
+        action_statistics(PolicyProcessorPipeline(steps=[]))
+
+
+class _Policy:
+    last_chunk = None
+
+
+def test_rollout_is_cut_at_each_episodes_end_and_counted_as_lerobot_eval_counts():
+    """Two envs: env 0 succeeds and ends at step 5, env 1 runs all 8 steps; a chunk every other step."""
+    policy, recorder = _Policy(), ChunkRecorder()
+    chunks = torch.arange(4 * 2 * 3 * 2, dtype=torch.float32).view(4, 2, 3, 2)  # 4 chunks of (B=2, H=3, A=2)
+    for step in range(8):
+        if step % 2 == 0:
+            policy.last_chunk = chunks[step // 2]
+        recorder(policy)
+    t = torch.arange(8, dtype=torch.float32)
+    actions = torch.stack([torch.stack([t**3, t], dim=-1), torch.stack([t**2, t], dim=-1)])  # (2, 8, 2)
+    done = torch.tensor([[False] * 5 + [True] * 3, [False] * 7 + [True]])
+    success = torch.zeros(2, 8, dtype=torch.bool)
+    success[0, 5] = True
+    data = {ACTION: actions * 2.0 + 1.0, "done": done, "success": success, "reward": success.float()}
+    episodes = smoothness_from_rollout(data, recorder, torch.tensor([1.0, 1.0], dtype=F64), torch.tensor([2.0, 2.0], dtype=F64))
+    assert [e["steps"] for e in episodes] == [6, 8]
+    assert [e["success"] for e in episodes] == [True, False] and [e["sum_reward"] for e in episodes] == [1.0, 0.0]
+    assert episodes[0]["mean_abs_jerk"] == pytest.approx(6.0 / 2, rel=1e-6)  # (jerk of t^3 + jerk of t) / 2 dims
+    assert episodes[1]["mean_abs_jerk"] == pytest.approx(0.0, abs=1e-6)
+    # env 0 kept the chunks of steps 0, 2 and 4; consecutive chunks differ by 12 everywhere (the arange layout).
+    assert recorder.of_episode(0, 5)[1].tolist() == [0, 2, 4]
+    assert episodes[0]["chunk_jump"] == pytest.approx(abs(12.0 - 4.0), abs=1e-9)  # c'_0 - c_2 = 12 - 2 * 2 * 2
+    assert summary(episodes) == {"n_episodes": 2, "pc_success": 50.0,
+                                 "mean_abs_jerk": pytest.approx(1.5, rel=1e-6), "chunk_jump": pytest.approx(8.0)}
