@@ -22,6 +22,15 @@ evaluated from pixels on LeRobot's stock gym-aloha env (--env.type=aloha). Rows 
 --markovian trains Chronos's ablation without history (ChronosConfig.markovian, eq. markov_policy): the same
 network, data and budget with the SSM reset at every step, a Markovian baseline that executes like Chronos.
 
+--ablation KEY trains one row of the paper's action-head ablation (lerobot_chronos.presets.ALOHA_ABLATIONS, e.g.
+regression, diffusion, no_bridge; rows chronos-<KEY>); --seed S another training seed (rows ...-seed<S>);
+--smoothness evaluates with benchmarks.smoothness (lerobot-eval's own rollouts and episode seeds, the executed
+actions kept) and adds the mean absolute jerk and the chunk-boundary jump to the row; --eval-bridge-steps N
+evaluates the finished run again with N bridge integration steps (the same weights; rows ...-bridge<N>):
+
+    .venv/bin/python -m benchmarks.task_success --task insertion --policy chronos --ablation no_bridge --steps 3000 --smoothness
+    .venv/bin/python -m benchmarks.task_success --task insertion --policy chronos --steps 3000 --smoothness --eval-bridge-steps 10
+
 --save-every N writes a checkpoint every N steps; --curve evaluates each one as well (a learning curve: success
 against optimizer steps and training wall time, benchmarks/results/curve_<task>_<policy>_<steps>steps.json, each
 point written as it comes). --resume continues an interrupted run (a run longer than one sitting) at its own --steps
@@ -46,6 +55,7 @@ import argparse
 import json
 import platform
 import shutil
+import sys
 import time
 from pathlib import Path
 
@@ -62,7 +72,7 @@ from lerobot_chronos.pipeline import (
     success_rate,
     train_command,
 )
-from lerobot_chronos.presets import CPU_PRESET
+from lerobot_chronos.presets import ALOHA_ABLATIONS, CPU_PRESET
 from lerobot_chronos.sim.env_configs import CHANCE_LEVELS
 
 RESULTS = Path(__file__).parent / "results"
@@ -137,18 +147,20 @@ class TrainingClock:
         return seconds
 
 
-def run_name(policy: str, imle_samples: int | None, markovian: bool, cameras: list[str] = ()) -> str:
+def run_name(args: argparse.Namespace) -> str:
     """The pair's name in file names and the table: the policy, ``-k<K>`` for another IMLE K, ``-markovian``,
-    ``-<camera>`` from pixels."""
-    return (policy + ("" if imle_samples is None else f"-k{imle_samples}") + ("-markovian" if markovian else "")
-            + "".join(f"-{c}" for c in cameras))
+    ``-<ablation>``, ``-<camera>`` from pixels, ``-seed<S>`` for another training seed."""
+    return (args.policy + ("" if args.imle_samples is None else f"-k{args.imle_samples}")
+            + ("-markovian" if args.markovian else "") + (f"-{args.ablation}" if args.ablation else "")
+            + "".join(f"-{c}" for c in args.cameras) + (f"-seed{args.seed}" if args.seed else ""))
 
 
-def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, eval_seed: int, work: Path,
-        resume: bool = False, extend: bool = False, save_every: int | None = None, curve: bool = False,
-        imle_samples: int | None = None, markovian: bool = False, cameras: list[str] = ()) -> dict:
-    """Record (once per task), train, evaluate; returns the row of the final checkpoint. With ``curve``, every
-    checkpoint (one each ``save_every`` steps) is evaluated too, each point written to the curve file as it comes."""
+def run(args: argparse.Namespace) -> dict:
+    """Record (once per task), train, evaluate; returns the row of the final checkpoint. With --curve, every
+    checkpoint (one each --save-every steps) is evaluated too, each point written to the curve file as it comes.
+    With --eval-bridge-steps N, only evaluates the pair's finished run with N bridge steps."""
+    task, policy, episodes, steps, work, cameras = args.task, args.policy, args.episodes, args.steps, args.work, args.cameras
+    eval_episodes, eval_seed, resume, extend = args.eval_episodes, args.eval_seed, args.resume, args.extend
     suffix = "".join(f"_{c}" for c in cameras)
     data, repo_id = work / f"data_{task}_{episodes}{suffix}", f"local/{task}_scripted{suffix}"
     work.mkdir(parents=True, exist_ok=True)
@@ -167,16 +179,23 @@ def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, e
         data, repo_id = cache, f"{repo_id}_image_features"
     if policy == "chronos":  # the episode window matches the task's episode length
         flags = {**flags, "max_episode_length": episode_length(task)}
-        if imle_samples is not None:
-            flags["imle_samples"] = imle_samples
-        if markovian:
+        if args.imle_samples is not None:
+            flags["imle_samples"] = args.imle_samples
+        if args.markovian:
             flags["markovian"] = True
-    name = run_name(policy, imle_samples, markovian, cameras)
-    train_dir, eval_dir = work / f"train_{task}_{name}", work / f"eval_{task}_{name}_{steps}steps"
+        flags.update(ALOHA_ABLATIONS.get(args.ablation, {}))
+    name = run_name(args)
+    train_dir = work / f"train_{task}_{name}"
+    if args.eval_bridge_steps is not None:  # the same weights, another number of bridge steps at inference
+        name += f"-bridge{args.eval_bridge_steps}"
+    eval_dir = work / f"eval_{task}_{name}_{steps}steps"
     train_log = work / f"train_{task}_{name}_{steps}steps.log"
     clock = TrainingClock(work / f"train_{task}_{name}_segments.json")
     earlier_seconds, resumed_from = 0, None
-    if resume:  # the interrupted run goes on at its own --steps: one learning-rate schedule
+    if args.eval_bridge_steps is not None:
+        if trained_steps(train_dir) != steps:
+            raise SystemExit(f"--eval-bridge-steps evaluates the finished {steps}-step run in {train_dir}; train it first.")
+    elif resume:  # the interrupted run goes on at its own --steps: one learning-rate schedule
         started_with = json.loads((last_checkpoint(train_dir) / "pretrained_model" / "train_config.json").read_text())["steps"]
         if not clock.path.exists():
             raise SystemExit(f"{train_dir} has no {clock.path.name}: only a run started by this command can be resumed.")
@@ -200,8 +219,8 @@ def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, e
             if d.exists():
                 raise SystemExit(f"{d} exists from an earlier run; remove it to run this pair again, or --resume it.")
         clock.start_segment()
-        run_stage("train", train_command(policy, flags, repo_id, data, train_dir, steps, batch_size,
-                                         save_freq=save_every), train_log)
+        run_stage("train", train_command(policy, flags, repo_id, data, train_dir, steps, batch_size, seed=args.seed,
+                                         save_freq=args.save_every), train_log)
     train_seconds = clock.seconds(saved_checkpoints(train_dir))
 
     observations = "observation.state + observation.environment_state"
@@ -218,6 +237,7 @@ def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, e
         "train_steps": steps,
         "resumed_from_step": resumed_from,
         "batch_size": f"{batch_size} {'episodes' if policy == 'chronos' else 'frames'}",
+        "train_seed": args.seed,
         "policy_flags": flags,
         "eval_episodes": eval_episodes,
         "eval_seeds": [eval_seed, eval_seed + eval_episodes - 1],
@@ -230,25 +250,32 @@ def run(task: str, policy: str, episodes: int, steps: int, eval_episodes: int, e
             shutil.rmtree(out)
         command = eval_command(saved_checkpoints(train_dir)[step] / "pretrained_model", task, [], out, eval_episodes,
                                10, eval_seed, stock_env=bool(cameras))
+        if args.eval_bridge_steps is not None:
+            command.append(f"--policy.bridge_steps={args.eval_bridge_steps}")
+        if args.smoothness:  # lerobot-eval's rollouts with the same seeds, the executed actions kept
+            command = [sys.executable, "-m", "benchmarks.smoothness", *command[1:]]
         seconds = run_stage("eval", command, out.with_suffix(".log"))
         seconds_to_step = train_seconds.get(step)  # None for a run trained on with --extend (timed by its rows)
+        smoothness = json.loads((out / "smoothness.json").read_text())["overall"] if args.smoothness else {}
         return {"step": step, "train_seconds": None if seconds_to_step is None else round(seconds_to_step),
-                "success_percent": success_rate(out),
+                "success_percent": smoothness["pc_success"] if args.smoothness else success_rate(out),
+                **({k: smoothness[k] for k in ("mean_abs_jerk", "chunk_jump")} if args.smoothness else {}),
                 "eval_seconds": round(seconds)}
 
     points = []
-    if curve:  # every checkpoint, each point written as it comes
+    if args.curve:  # every checkpoint, each point written as it comes
         curve_file = RESULTS / f"curve_{task}_{name}_{steps}steps.json"
         points = json.loads(curve_file.read_text())["points"] if curve_file.exists() else []
         for step in saved_checkpoints(train_dir):
             if step not in {p["step"] for p in points}:
                 points.append(evaluate(step))
-                curve_file.write_text(json.dumps({**row, "save_every": save_every, "points": points,
+                curve_file.write_text(json.dumps({**row, "save_every": args.save_every, "points": points,
                                                   "machine": machine()}, indent=2) + "\n")
     final = next((p for p in points if p["step"] == steps), None) or evaluate(steps)
     return {
         **row,
         "success_percent": final["success_percent"],
+        **({k: final[k] for k in ("mean_abs_jerk", "chunk_jump")} if args.smoothness else {}),
         "seconds": {"record": record_seconds, "cache": cache_seconds,
                     "train": round(earlier_seconds) if extend else final["train_seconds"],
                     "eval": final["eval_seconds"]},
@@ -288,6 +315,13 @@ def main(argv: list[str] | None = None) -> None:
                         help="evaluate every checkpoint; points go to benchmarks/results/curve_<task>_<policy>_<steps>steps.json")
     parser.add_argument("--imle-samples", type=int, help="Chronos only: IMLE candidates K (default: ChronosConfig.imle_samples)")
     parser.add_argument("--markovian", action="store_true", help="Chronos only: the ablation without history")
+    parser.add_argument("--ablation", choices=sorted(ALOHA_ABLATIONS),
+                        help="Chronos only: a row of the paper's action-head ablation (lerobot_chronos.presets.ALOHA_ABLATIONS)")
+    parser.add_argument("--seed", type=int, default=0, help="lerobot-train's --seed (rows -seed<S> when not 0)")
+    parser.add_argument("--smoothness", action="store_true",
+                        help="evaluate with benchmarks.smoothness (lerobot-eval's rollouts and seeds) and report jerk and chunk jump")
+    parser.add_argument("--eval-bridge-steps", type=int,
+                        help="Chronos only: evaluate the finished run with --policy.bridge_steps=N (row -bridge<N>)")
     parser.add_argument("--cameras", nargs="+", choices=["top"], default=[],
                         help="from pixels on LeRobot's camera setting (transfer_cube and insertion; chronos and act)")
     parser.add_argument("--table", action="store_true", help="print the table of committed results and exit")
@@ -309,8 +343,11 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--save-every is a number of steps between checkpoints, at most --steps")
     if args.curve and args.save_every is None:
         parser.error("--curve evaluates the checkpoints that --save-every N writes")
-    result = run(args.task, args.policy, args.episodes, args.steps, args.eval_episodes, args.eval_seed, args.work,
-                 args.resume, args.extend, args.save_every, args.curve, args.imle_samples, args.markovian, args.cameras)
+    if args.ablation and args.policy != "chronos":
+        parser.error("--ablation is one of Chronos's action-head ablations, for --policy chronos only")
+    if args.eval_bridge_steps is not None and (args.policy != "chronos" or args.curve or args.resume or args.extend):
+        parser.error("--eval-bridge-steps re-evaluates a finished Chronos run: without --curve, --resume, --extend")
+    result = run(args)
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.task}_{result['policy']}_{args.steps}steps.json").write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2))
