@@ -347,6 +347,8 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--ablation is one of Chronos's action-head ablations, for --policy chronos only")
     if args.eval_bridge_steps is not None and (args.policy != "chronos" or args.curve or args.resume or args.extend):
         parser.error("--eval-bridge-steps re-evaluates a finished Chronos run: without --curve, --resume, --extend")
+    if args.eval_bridge_steps is not None and ALOHA_ABLATIONS.get(args.ablation, {}).get("use_bridge", True) is False:
+        parser.error(f"--eval-bridge-steps needs the bridge, which the ablation {args.ablation} has not")
     result = run(args)
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.task}_{result['policy']}_{args.steps}steps.json").write_text(json.dumps(result, indent=2) + "\n")
