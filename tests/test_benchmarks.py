@@ -169,13 +169,6 @@ def test_training_clock_counts_each_segment_up_to_its_last_checkpoint(tmp_path):
     assert TrainingClock(tmp_path / "segments.json").starts == clock.starts  # kept across invocations
 
 
-@pytest.mark.parametrize(("argv", "message"), [
-    (["--resume", "--extend"], "one or the other"),
-    (["--save-every", "0"], "--save-every is a number of steps"),
-    (["--steps", "10", "--save-every", "20"], "at most --steps"),
-    (["--curve"], "--curve evaluates the checkpoints that --save-every N writes"),
-    (["--ablation", "no_bridge"], "for --policy chronos only"),
-])
 def test_task_success_refuses_bridge_steps_without_a_bridge(capsys):
     from benchmarks import task_success
 
@@ -184,6 +177,13 @@ def test_task_success_refuses_bridge_steps_without_a_bridge(capsys):
     assert done.value.code == 2 and "needs the bridge, which the ablation regression has not" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--resume", "--extend"], "one or the other"),
+    (["--save-every", "0"], "--save-every is a number of steps"),
+    (["--steps", "10", "--save-every", "20"], "at most --steps"),
+    (["--curve"], "--curve evaluates the checkpoints that --save-every N writes"),
+    (["--ablation", "no_bridge"], "for --policy chronos only"),
+])
 def test_task_success_refuses_contradictory_schedules(argv, message, capsys):
     from benchmarks import task_success
 
