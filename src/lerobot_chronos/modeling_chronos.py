@@ -12,6 +12,7 @@ Deployment: the policy keeps, per batch row, the SSM caches, the AR(2) latent (e
 action queue or temporal ensemble, steps one token per control step and rebuilds all of it in ``reset()``.
 """
 
+import math
 from collections import deque
 from pathlib import Path
 from typing import NamedTuple
@@ -56,9 +57,12 @@ def episodes_from_windows(
             "window (delta indices range(-T, T)). Build the dataset with this config's delta indices."
         )
     is_pad = batch[ACTION_IS_PAD].bool()  # (B, 2T)
-    window = 2 * max_episode_length
-    if is_pad.shape[1] != window:
-        raise ValueError(f"Expected an episode window of {window} frames, got {is_pad.shape[1]}.")
+    window = (batch[ACTION].shape[0], 2 * max_episode_length)
+    if tuple(is_pad.shape) != window:
+        raise ValueError(
+            f"`{ACTION_IS_PAD}` has shape {tuple(is_pad.shape)}; expected (B, 2 * max_episode_length) = {window}, "
+            f"an episode window of {window[1]} frames for each of the batch's {window[0]} samples."
+        )
     first = (~is_pad).int().argmax(dim=1)  # (B,) index of the episode's first frame in the window
     if bool((first == 0).any()):
         raise ValueError(
@@ -257,7 +261,7 @@ class ChronosPolicy(PreTrainedPolicy):
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
         cached = list(self.feature_cache.manifest.cameras) if self.feature_cache is not None else []
         keys = [k for k in self._input_keys() if k not in cached]
-        self._check_inputs(batch, keys, leading_dims=2)
+        self._check_inputs(batch, [*keys, ACTION], leading_dims=2)
         observations, actions, valid = episodes_from_windows(batch, keys, self.config.max_episode_length)
         chunks = action_chunks(actions, valid, self.config.chunk_size)
         image_features = {}
@@ -273,14 +277,14 @@ class ChronosPolicy(PreTrainedPolicy):
     def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
         """Consume this control step's observation (advancing the SSM and the latent) and return the refined
         chunk q_hat (B, H, A). ``noise`` replaces the AR(2) innovation epsilon_t (eq. latent_ar2)."""
-        x, y = self._observe(batch)
+        x, y = self._observe(batch, noise)
         return self._generate(x, y, noise)
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
         """One control step (alg. inference): the SSM always consumes the observation; a new chunk is generated
         every step (temporal ensembling) or when the queue of n_action_steps actions is empty."""
-        x, y = self._observe(batch)
+        x, y = self._observe(batch, noise)
         if self._ensembler is not None:
             return self._ensembler.update(self._generate(x, y, noise))
         if not self._action_queue:
@@ -296,24 +300,27 @@ class ChronosPolicy(PreTrainedPolicy):
 
     # --- Deployment internals --------------------------------------------------------------------------
 
-    def _observe(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+    def _observe(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """x_t = phi(o_t, p_t) and (h_t, y_t) = S.step(h_{t-1}, x_t) for one control step (h_{t-1} stays the zero
-        state with ``markovian``)."""
+        state with ``markovian``).
+
+        The observation, the batch size and ``noise`` (the step's eps_t, used by ``_generate``) are checked and
+        the token computed before any rollout state changes: a rejected call leaves the rollout as it was.
+        """
         keys = self._input_keys()
-        self._check_inputs(batch, keys, leading_dims=1)
-        batch_size = batch[keys[0]].shape[0]
-        if self._caches is None:
-            self._batch_size = batch_size
-            self._caches = self.model.ssm.alloc(batch_size, device=batch[keys[0]].device)
-        elif batch_size != self._batch_size:
+        batch_size = self._check_inputs(batch, keys, leading_dims=1)[0]
+        if self._batch_size is not None and batch_size != self._batch_size:
             raise ValueError(
                 f"Batch size changed from {self._batch_size} to {batch_size} during a rollout; call reset() "
                 "before starting new episodes."
             )
+        if noise is not None:
+            self._check_noise(noise, batch_size)
         x = self.model.tokenizer({k: batch[k][:, None] for k in keys})[:, 0]  # (B, d)
-        y, caches = self.model.ssm.step(x, self._caches)  # (B, d)
-        if not self.config.markovian:
-            self._caches = caches
+        caches = self._caches if self._caches is not None else self.model.ssm.alloc(batch_size, device=x.device)
+        y, stepped = self.model.ssm.step(x, caches)  # (B, d)
+        self._batch_size = batch_size
+        self._caches = caches if self.config.markovian else stepped
         self._last_step = ControlStep(x, y)
         return x, y
 
@@ -331,8 +338,10 @@ class ChronosPolicy(PreTrainedPolicy):
     def _input_keys(self) -> list[str]:
         return list(self.config.input_features)
 
-    def _check_inputs(self, batch: dict[str, Tensor], keys: list[str], leading_dims: int) -> None:
-        """Clear errors instead of silent wrong answers: missing keys, wrong shapes, NaN/inf."""
+    def _check_inputs(self, batch: dict[str, Tensor], keys: list[str], leading_dims: int) -> tuple[int, ...]:
+        """Clear errors instead of silent wrong answers: missing keys, non-tensors, wrong dtypes and shapes,
+        empty or mismatched batches, NaN/inf. Keys the policy does not use (``task``, ``index``, ...) are
+        ignored. Returns the leading shape every checked key shares: (B,) or (B, T)."""
         missing = [k for k in keys if k not in batch]
         if missing:
             cameras = [k for k in missing if k in self.config.image_features]
@@ -342,18 +351,39 @@ class ChronosPolicy(PreTrainedPolicy):
                 if cameras
                 else ""
             )
-            raise KeyError(f"Chronos expects the input features {missing}; the batch has {sorted(batch)}.{hint}")
+            raise KeyError(f"Chronos expects the features {missing} in the batch; it has {sorted(batch)}.{hint}")
+        features = {**self.config.input_features, **self.config.output_features}
+        dtype = self.model.tokenizer.fuse.weight.dtype
+        layout = "(B, T, ...)" if leading_dims == 2 else "(B, ...)"
+        leading: tuple[int, ...] | None = None
         for key in keys:
-            value, expected = batch[key], tuple(self.config.input_features[key].shape)
+            value, expected = batch[key], tuple(features[key].shape)
+            if not isinstance(value, Tensor):
+                raise ValueError(
+                    f"`{key}` is a {type(value).__name__}; expected a torch.Tensor {layout} (the policy's "
+                    "preprocessor converts observations, or use torch.as_tensor)."
+                )
             if key in self.config.image_features:
                 self._check_images(key, value, leading_dims)
             elif value.dim() != leading_dims + len(expected) or tuple(value.shape[leading_dims:]) != expected:
-                layout = "(B, T, ...)" if leading_dims == 2 else "(B, ...)"
                 raise ValueError(
                     f"`{key}` has shape {tuple(value.shape)}; expected {layout} with trailing shape {expected}."
                 )
-            if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            if value.dtype != dtype:
+                raise ValueError(f"`{key}` is {value.dtype}; expected {dtype}, the policy's dtype (`.to({dtype})`).")
+            if leading is None:
+                leading = tuple(value.shape[:leading_dims])
+                if 0 in leading:
+                    raise ValueError(f"`{key}` has shape {tuple(value.shape)}: an empty batch; give at least one row.")
+            elif tuple(value.shape[:leading_dims]) != leading:
+                shared = "batch and time dimensions (B, T)" if leading_dims == 2 else "batch size B"
+                raise ValueError(
+                    f"`{key}` has leading shape {tuple(value.shape[:leading_dims])} but `{keys[0]}` has {leading}; "
+                    f"every input must have the same {shared}."
+                )
+            if key not in self.config.image_features and not bool(torch.isfinite(value).all()):
                 raise ValueError(f"`{key}` contains NaN or inf values.")
+        return leading
 
     @staticmethod
     def _check_images(key: str, images: Tensor, leading_dims: int) -> None:
@@ -368,6 +398,26 @@ class ChronosPolicy(PreTrainedPolicy):
             raise ValueError(
                 f"`{key}` is {images.dtype}; expected float images in [0, 1] (e.g. `images.float() / 255`)."
             )
+        if 0 in images.shape[leading_dims + 1 :]:
+            raise ValueError(f"`{key}` has shape {tuple(images.shape)}; expected {layout} with H, W >= 1.")
+        if images.numel() == 0:
+            return  # an empty batch, refused with the other inputs' leading shapes
+        low, high = (float(v) for v in torch.aminmax(images))
+        if not (math.isfinite(low) and math.isfinite(high)):
+            raise ValueError(f"`{key}` contains NaN or inf values.")
+        if low < 0.0 or high > 1.0:
+            hint = " They look like 0-255 pixel values: divide by 255." if low >= 0.0 and 1.0 < high <= 255.0 else ""
+            raise ValueError(f"`{key}` has values in [{low:g}, {high:g}]; expected float images in [0, 1].{hint}")
+
+    def _check_noise(self, noise: Tensor, batch_size: int) -> None:
+        """eps_t of eq. latent_ar2 replaces a draw of N(0, I): (B, H, A), finite, in the policy's dtype."""
+        expected = (batch_size, self.config.chunk_size, self.config.action_feature.shape[0])
+        dtype = self.model.tokenizer.fuse.weight.dtype
+        if not isinstance(noise, Tensor) or tuple(noise.shape) != expected or noise.dtype != dtype:
+            got = f"{tuple(noise.shape)} {noise.dtype}" if isinstance(noise, Tensor) else type(noise).__name__
+            raise ValueError(f"`noise` is {got}; expected a {dtype} tensor of shape (B, H, A) = {expected}.")
+        if not bool(torch.isfinite(noise).all()):
+            raise ValueError("`noise` contains NaN or inf values.")
 
     # --- Checkpoints ---------------------------------------------------------------------------------------
 

@@ -200,14 +200,29 @@ class StateTokenizer(nn.Module):
         """observations: key -> (B, L, ...). image_features: camera key -> precomputed F_t (B, L, M, d_f) (the
         feature cache); a camera without them is encoded from ``observations``."""
         image_features = image_features or {}
-        descriptors = [
-            self.adapters[_name(k)](image_features[k] if k in image_features else self.image_features(observations[k]))
+        descriptors = {
+            k: self.adapters[_name(k)](image_features[k] if k in image_features else self.image_features(observations[k]))
             for k in self.image_keys
-        ]  # each (B, L, descriptor_dim)
+        }  # key -> (B, L, descriptor_dim)
         if self.point_cloud is not None:
-            descriptors.append(self.point_cloud(observations[self.point_cloud_key]))
-        descriptors += [self.vectors[_name(k)](observations[k]) for k in self.vector_keys]
-        return self.norm(self.fuse(torch.cat(descriptors, dim=-1)))  # (B, L, token_dim)
+            descriptors[self.point_cloud_key] = self.point_cloud(observations[self.point_cloud_key])
+        descriptors |= {k: self.vectors[_name(k)](observations[k]) for k in self.vector_keys}
+        _check_finite_descriptors(descriptors, observations)
+        return self.norm(self.fuse(torch.cat(list(descriptors.values()), dim=-1)))  # (B, L, token_dim)
+
+
+def _check_finite_descriptors(descriptors: dict[str, Tensor], observations: dict[str, Tensor]) -> None:
+    """Finite inputs of any size are encoded (LayerNorms bound the encoders' activations) until float32 arithmetic
+    overflows inside an encoder (the squares in a LayerNorm's variance pass float32's 3.4e38 once the values pass
+    about 1e19); that input is refused by name."""
+    for key, descriptor in descriptors.items():
+        if not bool(torch.isfinite(descriptor).all()):
+            largest = f" (largest |value| {float(observations[key].abs().max()):.3g})" if key in observations else ""
+            raise ValueError(
+                f"`{key}` overflows float32 in the state token{largest}: its encoding is NaN or inf. The policy "
+                "takes observations normalised by the dataset statistics, of order 1: check the sensor, the "
+                "preprocessor and the statistics."
+            )
 
 
 def _name(key: str) -> str:
