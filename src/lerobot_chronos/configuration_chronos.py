@@ -7,8 +7,10 @@ model; the README shows the smaller settings used on a CPU.
 """
 
 from dataclasses import dataclass, field
+from importlib.metadata import version
 from typing import Literal
 
+from draccus.utils import DecodingError
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.configs.types import FeatureType
 from lerobot.optim import AdamWConfig, CosineDecayWithWarmupSchedulerConfig
@@ -205,6 +207,29 @@ class ChronosConfig(PreTrainedConfig):
             raise ValueError(
                 f"Loss weights must be non-negative, got acc={self.acc_loss_weight}, bc={self.bc_loss_weight}."
             )
+
+    @classmethod
+    def from_pretrained(cls, pretrained_name_or_path, **kwargs) -> "ChronosConfig":
+        """As LeRobot's, with errors that name the file: a config.json this version cannot read (draccus names the
+        field it does not know or cannot parse), or the config of another policy type.
+
+        config.json records no plugin version: draccus refuses a field this version does not know (one added by
+        a later version), and a field it lacks (a checkpoint older than the field) takes its default.
+        """
+        try:
+            config = super().from_pretrained(pretrained_name_or_path, **kwargs)
+        except DecodingError as error:
+            raise ValueError(
+                f"config.json of {pretrained_name_or_path} does not fit ChronosConfig of lerobot_policy_chronos "
+                f"{version('lerobot_policy_chronos')}: {error}. A field this version does not know was written by "
+                "another version of the plugin: install the version that wrote the checkpoint."
+            ) from error
+        if not isinstance(config, cls):
+            raise ValueError(
+                f"config.json of {pretrained_name_or_path} is a `{config.type}` policy, not `chronos`; load it with "
+                f"that policy's class (or --policy.path, which picks it)."
+            )
+        return config
 
     # --- Features -----------------------------------------------------------------------------------
 

@@ -22,6 +22,9 @@ import torch.nn.functional as F
 from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION
+from huggingface_hub import hf_hub_download
+from huggingface_hub.errors import EntryNotFoundError
+from safetensors import SafetensorError
 from safetensors.torch import load_file
 from torch import Tensor, nn
 
@@ -30,6 +33,7 @@ from lerobot_chronos.configuration_chronos import OBS_POINT_CLOUD, ChronosConfig
 from lerobot_chronos.feature_cache import FeatureCache
 from lerobot_chronos.imle import ChunkGenerator, nearest_candidate, sample_candidates
 from lerobot_chronos.latent import LatentState, init_latent, latent_ar2_step
+from lerobot_chronos.processor_chronos import check_saved_processors
 from lerobot_chronos.ssm import SelectiveSSM, SSMCache
 from lerobot_chronos.tokens import StateTokenizer
 
@@ -423,8 +427,15 @@ class ChronosPolicy(PreTrainedPolicy):
 
     @classmethod
     def _load_as_safetensor(cls, model, model_file: str, map_location: str, strict: bool):
-        """Load every weight or fail: LeRobot's default is strict=False, which only logs mismatches."""
-        state = load_file(model_file, device=str(map_location) if map_location else "cpu")
+        """Load every weight or fail: LeRobot's default is strict=False, which only logs mismatches. The weights are
+        read with safetensors only (no pickle): loading runs no code from the checkpoint."""
+        try:
+            state = load_file(model_file, device=str(map_location) if map_location else "cpu")
+        except SafetensorError as error:
+            raise ValueError(
+                f"{model_file} is not a readable safetensors file ({error}): it is truncated or corrupted. Download it "
+                "again (force_download=True for a Hub checkpoint) or save the checkpoint again."
+            ) from error
         expected = model.state_dict()
         missing = sorted(set(expected) - set(state))
         unexpected = sorted(set(state) - set(expected))
@@ -439,8 +450,21 @@ class ChronosPolicy(PreTrainedPolicy):
 
     @classmethod
     def from_pretrained(cls, pretrained_name_or_path, *, config: ChronosConfig | None = None, **kwargs):
-        """As LeRobot's, but the frozen backbone is not re-downloaded: its weights are in the checkpoint."""
+        """As LeRobot's, but the frozen backbone is not re-downloaded (its weights are in the checkpoint), and the
+        checkpoint's processor files are checked against its config first (``check_saved_processors``)."""
+        hub_kwargs = {k: kwargs[k] for k in _HUB_KWARGS if k in kwargs}
         if config is None:
-            hub_kwargs = {k: kwargs[k] for k in _HUB_KWARGS if k in kwargs}
             config = ChronosConfig.from_pretrained(pretrained_name_or_path, **hub_kwargs)
+        check_saved_processors(config, lambda name: _checkpoint_file(pretrained_name_or_path, name, hub_kwargs))
         return super().from_pretrained(pretrained_name_or_path, config=config, backbone_from_checkpoint=True, **kwargs)
+
+
+def _checkpoint_file(pretrained_name_or_path, filename: str, hub_kwargs: dict) -> Path | None:
+    """``filename`` of a local checkpoint folder or of a Hub repository (through the Hub cache), None if absent."""
+    if Path(pretrained_name_or_path).is_dir():
+        path = Path(pretrained_name_or_path) / filename
+        return path if path.is_file() else None
+    try:
+        return Path(hf_hub_download(str(pretrained_name_or_path), filename, **hub_kwargs))
+    except EntryNotFoundError:  # also LocalEntryNotFoundError: offline, and not in the cache
+        return None

@@ -1,19 +1,35 @@
 """Pre/post-processing of Chronos: LeRobot's default pipeline (rename, batch, device, normalise; unnormalise,
 to cpu), with point clouds left in metric units (per-element statistics of an unordered point set mean
 nothing, and the PointNet encoder is permutation-invariant) and camera images left in [0, 1] (the frozen
-backbone normalises them itself, identically in the feature cache and at deployment)."""
+backbone normalises them itself, identically in the feature cache and at deployment).
 
+``check_saved_processors`` holds a checkpoint's saved pipelines against its config before LeRobot loads them."""
+
+import json
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import torch
-from lerobot.configs.types import FeatureType
+from lerobot.configs.types import FeatureType, NormalizationMode
 from lerobot.processor import (
     NormalizerProcessorStep,
     PolicyAction,
     PolicyProcessorPipeline,
+    ProcessorStepRegistry,
+    UnnormalizerProcessorStep,
     make_default_policy_processor_steps,
     make_policy_processor_pipelines,
 )
+from safetensors import SafetensorError, safe_open
+
+# The statistics each normalisation mode reads, as LeRobot's normalize_processor does.
+MODE_STATISTICS = {
+    NormalizationMode.MEAN_STD: ("mean", "std"),
+    NormalizationMode.MIN_MAX: ("min", "max"),
+    NormalizationMode.QUANTILES: ("q01", "q99"),
+    NormalizationMode.QUANTILE10: ("q10", "q90"),
+}
 
 from lerobot_chronos.configuration_chronos import OBS_POINT_CLOUD, ChronosConfig
 
@@ -36,3 +52,70 @@ def make_chronos_pre_post_processors(
         input_steps=[steps.rename_observations, steps.add_batch_dim, steps.to_device, normalize],
         output_steps=[steps.unnormalize, steps.to_cpu],
     )
+
+
+def check_saved_processors(config: ChronosConfig, checkpoint_file: Callable[[str], Path | None]) -> None:
+    """Refuse saved processor pipelines that do not belong to ``config``, naming the file, the feature and the fix.
+
+    ``checkpoint_file(name)`` gives the checkpoint's file ``name``, or None where it has none (a checkpoint saved
+    without processors is not checked). The files are read as data (JSON and safetensors), never executed:
+
+    - every step must be named by LeRobot's registry: a step named by import path (``"class"``) would make
+      LeRobot's loader import that module and call it with the file's arguments;
+    - each (un)normalisation step must have the features and modes this config's pipeline has, and the statistics
+      its mode reads (``MODE_STATISTICS``) at each feature's shape. Otherwise LeRobot loads the files and fails at the first observation with a
+      broadcasting error, or, for a feature without statistics, passes it through un-normalised.
+    """
+    for expected in make_chronos_pre_post_processors(config):
+        path = checkpoint_file(f"{expected.name}.json")
+        if path is None:
+            continue
+        saved = json.loads(path.read_text())
+        by_import_path = [entry["class"] for entry in saved["steps"] if "registry_name" not in entry]
+        if by_import_path:
+            raise ValueError(
+                f"{path.name} names processor steps by import path ({by_import_path}); loading them would import and "
+                "call that code. A Chronos checkpoint's processors are LeRobot's registered steps: re-save them with "
+                "make_chronos_pre_post_processors, or use processors from a source you trust."
+            )
+        saved_steps = {ProcessorStepRegistry.get(entry["registry_name"]): entry for entry in saved["steps"]}
+        for step in expected.steps:
+            if isinstance(step, NormalizerProcessorStep | UnnormalizerProcessorStep):
+                _check_normalisation_step(path, step, saved_steps.get(type(step)), checkpoint_file)
+
+
+def _check_normalisation_step(
+    path: Path, step, entry: dict | None, checkpoint_file: Callable[[str], Path | None]
+) -> None:
+    fix = "The processor files come from another checkpoint or dataset: save them again with this config's pipeline."
+    name = type(step).__name__
+    if entry is None:
+        raise ValueError(f"{path.name} has no `{name}` step; config.json's features need one. {fix}")
+    expected = {key: {"type": f.type.value, "shape": list(f.shape)} for key, f in step.features.items()}
+    saved = entry.get("config", {}).get("features", {})
+    differing = sorted(key for key in expected.keys() | saved.keys() if expected.get(key) != saved.get(key))
+    if differing:
+        pairs = "; ".join(f"`{k}`: {saved.get(k)} in {path.name}, {expected.get(k)} in config.json" for k in differing)
+        raise ValueError(f"The `{name}` step of {path.name} does not match config.json: {pairs}. {fix}")
+    modes = {t.value: m.value for t, m in step.norm_map.items()}
+    if entry["config"].get("norm_map") != modes:
+        raise ValueError(
+            f"The `{name}` step of {path.name} normalises with {entry['config'].get('norm_map')}; config.json's "
+            f"normalization_mapping is {modes}. {fix}"
+        )
+    stats_file = checkpoint_file(entry["state_file"]) if "state_file" in entry else None
+    shapes = {}
+    if stats_file is not None:
+        try:
+            with safe_open(stats_file, "pt") as stats:
+                shapes = {key: tuple(stats.get_slice(key).get_shape()) for key in stats.keys()}
+        except SafetensorError as error:
+            raise ValueError(f"{stats_file} is not a readable safetensors file ({error}). {fix}") from error
+    for key, feature in step.features.items():
+        needed = [f"{key}.{stat}" for stat in MODE_STATISTICS.get(step.norm_map.get(feature.type), ())]
+        if any(shapes.get(stat) != tuple(feature.shape) for stat in needed):
+            found = {stat: shapes.get(stat, "none saved") for stat in needed}
+            raise ValueError(
+                f"The statistics of the `{name}` step of {path.name} do not fit `{key}` of shape "
+                f"{tuple(feature.shape)}: {found}. {fix}"
+            )
