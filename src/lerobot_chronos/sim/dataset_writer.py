@@ -1,11 +1,12 @@
 """What every recorder of this package shares: seeds tried in order, successful episodes written to a new
 LeRobotDataset v3 that appears at ``root`` only once complete, a summary, and the console-script wrapper.
 
-Crash safety: the dataset is written into a hidden temporary folder beside ``root`` and moved to ``root``
-only after ``finalize()``, so ``root`` either holds a complete dataset or does not exist. An existing
-``root`` is refused unless ``overwrite`` (it is then replaced only once the new dataset is complete). A run
-killed outright can leave a ``.<name>.partial-*`` folder beside ``root``; nothing reads it and it can be
-deleted. There is no resume: recording is cheap.
+Crash safety (``staging.staged_directory``): the dataset is written into a hidden temporary folder beside
+``root`` and moved to ``root`` only after ``finalize()``, so ``root`` either holds a complete dataset or does
+not exist. An existing ``root`` is refused unless ``overwrite`` (it is then replaced only once the new dataset
+is complete, and kept if the final rename fails). A run killed outright leaves a ``.<name>.partial-*`` folder
+beside ``root`` that nothing reads; the next recording to the same ``root`` deletes it. There is no resume:
+recording is cheap.
 """
 
 from __future__ import annotations
@@ -229,12 +230,13 @@ def _cli_logging():
 
 
 def run_recorder_cli(prog: str, root: Path, record: Callable[[], RecordSummary]) -> int:
-    """A recorder console script's exit code: 0 with the summary logged, 1 with the error, 130 on Ctrl-C."""
+    """A recorder console script's exit code: 0 with the summary logged, 1 with the error (an existing root, a bad
+    argument, no space or no permission), 130 on Ctrl-C."""
     datasets.disable_progress_bars()  # one bar per saved episode otherwise
     with _cli_logging():
         try:
             summary = record()
-        except (FileExistsError, ValueError, RuntimeError) as err:
+        except (OSError, ValueError, RuntimeError) as err:
             logger.error("%s: %s", prog, err)
             return 1
         except KeyboardInterrupt:
