@@ -221,8 +221,8 @@ class ChronosConfig(PreTrainedConfig):
         except DecodingError as error:
             raise ValueError(
                 f"config.json of {pretrained_name_or_path} does not fit ChronosConfig of lerobot_policy_chronos "
-                f"{version('lerobot_policy_chronos')}: {error}. A field this version does not know was written by "
-                "another version of the plugin: install the version that wrote the checkpoint."
+                f"{version('lerobot_policy_chronos')}: {error}. A field this version does not know comes from another "
+                "version of the plugin: install the version that wrote the checkpoint."
             ) from error
         if not isinstance(config, cls):
             raise ValueError(

@@ -23,6 +23,8 @@ from lerobot.processor import (
 )
 from safetensors import SafetensorError, safe_open
 
+from lerobot_chronos.configuration_chronos import OBS_POINT_CLOUD, ChronosConfig
+
 # The statistics each normalisation mode reads, as LeRobot's normalize_processor does.
 MODE_STATISTICS = {
     NormalizationMode.MEAN_STD: ("mean", "std"),
@@ -30,8 +32,6 @@ MODE_STATISTICS = {
     NormalizationMode.QUANTILES: ("q01", "q99"),
     NormalizationMode.QUANTILE10: ("q10", "q90"),
 }
-
-from lerobot_chronos.configuration_chronos import OBS_POINT_CLOUD, ChronosConfig
 
 
 def make_chronos_pre_post_processors(
@@ -63,8 +63,9 @@ def check_saved_processors(config: ChronosConfig, checkpoint_file: Callable[[str
     - every step must be named by LeRobot's registry: a step named by import path (``"class"``) would make
       LeRobot's loader import that module and call it with the file's arguments;
     - each (un)normalisation step must have the features and modes this config's pipeline has, and the statistics
-      its mode reads (``MODE_STATISTICS``) at each feature's shape. Otherwise LeRobot loads the files and fails at the first observation with a
-      broadcasting error, or, for a feature without statistics, passes it through un-normalised.
+      its mode reads (``MODE_STATISTICS``) at each feature's shape. Otherwise LeRobot loads the files and fails at
+      the first observation with a broadcasting error, or, for a feature without statistics, passes it through
+      un-normalised.
     """
     for expected in make_chronos_pre_post_processors(config):
         path = checkpoint_file(f"{expected.name}.json")
@@ -75,7 +76,7 @@ def check_saved_processors(config: ChronosConfig, checkpoint_file: Callable[[str
         if by_import_path:
             raise ValueError(
                 f"{path.name} names processor steps by import path ({by_import_path}); loading them would import and "
-                "call that code. A Chronos checkpoint's processors are LeRobot's registered steps: re-save them with "
+                "call that code. A Chronos checkpoint's processors are LeRobot's registered steps: save them again with "
                 "make_chronos_pre_post_processors, or use processors from a source you trust."
             )
         saved_steps = {ProcessorStepRegistry.get(entry["registry_name"]): entry for entry in saved["steps"]}
@@ -85,8 +86,12 @@ def check_saved_processors(config: ChronosConfig, checkpoint_file: Callable[[str
 
 
 def _check_normalisation_step(
-    path: Path, step, entry: dict | None, checkpoint_file: Callable[[str], Path | None]
+    path: Path,
+    step: NormalizerProcessorStep | UnnormalizerProcessorStep,
+    entry: dict | None,
+    checkpoint_file: Callable[[str], Path | None],
 ) -> None:
+    """``step`` as this config's pipeline makes it against ``entry``, its saved form in the file ``path``."""
     fix = "The processor files come from another checkpoint or dataset: save them again with this config's pipeline."
     name = type(step).__name__
     if entry is None:
