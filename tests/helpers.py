@@ -1,5 +1,9 @@
-"""Building a Chronos policy and whole-episode batches from a dataset the way lerobot-train does."""
+"""Building a Chronos policy and whole-episode batches from a dataset the way lerobot-train does, and running
+lerobot-train itself."""
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import torch
@@ -10,7 +14,9 @@ from lerobot.utils.feature_utils import dataset_to_policy_features
 from lerobot.datasets import LeRobotDatasetMetadata
 
 from lerobot_chronos.configuration_chronos import ChronosConfig
-from tests.conftest import TINY
+from tests.conftest import TINY, tiny_cli_flags
+
+LEROBOT_TRAIN = Path(sys.executable).parent / "lerobot-train"
 
 
 def config_for(root: Path, **overrides) -> ChronosConfig:
@@ -32,3 +38,25 @@ def first_frames_batch(dataset: LeRobotDataset, episodes: list[int]) -> dict:
     starts = dataset.meta.episodes["dataset_from_index"]
     items = [dataset[int(starts[e])] for e in episodes]
     return torch.utils.data.default_collate(items)
+
+
+def lerobot_train_flags(dataset_root: Path, output_dir: Path) -> list[str]:
+    """lerobot-train's flags for the TINY Chronos config on a reach dataset: offline, no wandb, no workers."""
+    return [
+        "--policy.type=chronos",
+        "--dataset.repo_id=local/reach",
+        f"--dataset.root={dataset_root}",
+        "--policy.push_to_hub=false",
+        *tiny_cli_flags(),
+        "--num_workers=0",
+        f"--output_dir={output_dir}",
+        "--wandb.enable=false",
+    ]
+
+
+def run_command(cmd: list[str], timeout: int = 300) -> str:
+    """Run a LeRobot command offline; fail with its log's tail unless it exits 0; return stdout + stderr."""
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    result = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, env=env, timeout=timeout)
+    assert result.returncode == 0, result.stderr[-4000:]
+    return result.stdout + result.stderr

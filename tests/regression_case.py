@@ -30,6 +30,7 @@ def make_case() -> tuple[ChronosPolicy, dict, dict, torch.Tensor]:
         "observation.environment_state": torch.randn(len(LENGTHS), 2 * T, 2, generator=g),
         "action": torch.randn(len(LENGTHS), 2 * T, 3, generator=g),
         "action_is_pad": is_pad,
+        "index": torch.tensor([0, LENGTHS[0]]),  # the dataset frames sampled: each episode's first
     }
     observation = {"observation.state": torch.randn(2, 3, generator=g), "observation.environment_state": torch.randn(2, 2, generator=g)}
     noise = torch.randn(2, cfg.chunk_size, 3, generator=g)

@@ -1,10 +1,7 @@
 """Chronos through LeRobot's own entry points: plugin discovery, lerobot-train, loading a checkpoint with
 LeRobot's factories, and push_to_hub (offline, capturing what would be uploaded)."""
 
-import os
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -14,11 +11,10 @@ from lerobot.datasets import LeRobotDatasetMetadata
 from lerobot.policies.factory import make_policy, make_pre_post_processors
 from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
 from lerobot.utils.import_utils import register_third_party_plugins
+from safetensors.torch import load_file
 
 from lerobot_chronos.modeling_chronos import ChronosPolicy
-from tests.conftest import tiny_cli_flags
-
-LEROBOT_TRAIN = Path(sys.executable).parent / "lerobot-train"
+from tests.helpers import LEROBOT_TRAIN, lerobot_train_flags, run_command
 
 
 def test_plugin_is_discovered_by_lerobot():
@@ -29,26 +25,9 @@ def test_plugin_is_discovered_by_lerobot():
 @pytest.fixture(scope="module")
 def trained_checkpoint(reach_dataset_root, tmp_path_factory) -> tuple[Path, str]:
     output_dir = tmp_path_factory.mktemp("train") / "run"
-    cmd = [
-        str(LEROBOT_TRAIN),
-        "--policy.type=chronos",
-        "--dataset.repo_id=local/reach",
-        f"--dataset.root={reach_dataset_root}",
-        "--policy.push_to_hub=false",
-        *tiny_cli_flags(),
-        "--policy.optimizer_lr=3e-3",
-        "--steps=60",
-        "--batch_size=4",
-        "--log_freq=5",
-        "--save_freq=60",
-        "--num_workers=0",
-        f"--output_dir={output_dir}",
-        "--wandb.enable=false",
-    ]
-    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
-    result = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
-    assert result.returncode == 0, result.stderr[-4000:]
-    return output_dir / "checkpoints" / "last" / "pretrained_model", result.stdout + result.stderr
+    flags = ["--policy.optimizer_lr=3e-3", "--steps=60", "--batch_size=4", "--log_freq=5", "--save_freq=20"]
+    log = run_command([LEROBOT_TRAIN, *lerobot_train_flags(reach_dataset_root, output_dir), *flags])
+    return output_dir / "checkpoints" / "last" / "pretrained_model", log
 
 
 def test_training_cost_benchmark_reads_each_logged_step_of_lerobot_train(trained_checkpoint):
@@ -65,6 +44,30 @@ def test_lerobot_train_loss_falls_and_writes_a_checkpoint(trained_checkpoint):
     assert sum(losses[-3:]) / 3 < 0.8 * sum(losses[:3]) / 3, losses
     for name in ("config.json", "model.safetensors", "policy_preprocessor.json", "policy_postprocessor.json"):
         assert (checkpoint / name).is_file()
+
+
+def test_a_run_resumed_from_a_checkpoint_ends_bit_identical_to_the_uninterrupted_run(trained_checkpoint, tmp_path):
+    """The run stopped after step 20 (its checkpoint is what an interruption leaves) and resumed with --resume to the
+    same --steps: at step 60 the weights and the optimizer state equal the uninterrupted run's, to the bit, across
+    two epoch boundaries (23 batches an epoch). LeRobot restores the weights, optimizer, scheduler, global RNGs and
+    the sampler's position; Chronos's own draws follow the saved (seed, step) (training_noise.py), because the
+    DataLoader draws from the global torch RNG after the restore. The checkpoint lies in the first epoch: from a
+    later one, LeRobot 0.6.1 resumes the data order in the wrong epoch (accelerate's prepared loader sets the
+    sampler's epoch back to 0; huggingface/lerobot pull request 4692)."""
+    checkpoints = trained_checkpoint[0].parents[1]
+    config = checkpoints / "000020" / "pretrained_model" / "train_config.json"
+    resumed = tmp_path / "resumed"
+    log = run_command([LEROBOT_TRAIN, "--resume=true", f"--config_path={config}", "--steps=60", f"--output_dir={resumed}"])
+    assert "Resuming data order at epoch 0, sample 80" in log
+    for name in ("pretrained_model/model.safetensors", "training_state/optimizer_state.safetensors"):
+        uninterrupted = load_file(checkpoints / "000060" / name)
+        again = load_file(resumed / "checkpoints" / "000060" / name)
+        assert uninterrupted.keys() == again.keys()
+        for key, value in uninterrupted.items():
+            assert torch.equal(value, again[key]), (name, key)
+    key = "model.condition.proj.weight"
+    weights = [load_file(checkpoints / step / "pretrained_model" / "model.safetensors")[key] for step in ("000020", "000060")]
+    assert not torch.equal(*weights)  # the resumed stretch did train
 
 
 def _rollout(policy, preprocessor, postprocessor, steps: int = 5) -> torch.Tensor:

@@ -74,11 +74,12 @@ def test_padded_steps_change_no_gradient(policy_and_dataset):
     keys = list(policy.config.input_features)
     obs, actions, valid = episodes_from_windows(batch, keys, 24)
     chunks = action_chunks(actions, valid, policy.config.chunk_size)
+    cfg = policy.config
+    draws = policy.training_noise.draw(batch["index"], valid.sum(dim=1), cfg.imle_samples, cfg.chunk_size, 3)
 
     def grads(observations):
         policy.zero_grad()
-        torch.manual_seed(1)
-        loss, _ = policy.model.loss(observations, chunks, valid)
+        loss, _ = policy.model.loss(observations, chunks, valid, draws)
         loss.backward()
         return {n: p.grad.clone() for n, p in policy.named_parameters() if p.grad is not None}
 

@@ -7,7 +7,8 @@
     q_hat = B(q_0, x_t)                      bridge.py        (eq. symplectic_euler)
 
 Training: every sample is one whole episode (see ``episodes_from_windows``); the loss of eq. total_loss is
-taken at every valid step and back-propagated through the whole SSM graph (eq. full_temporal_gradient).
+taken at every valid step and back-propagated through the whole SSM graph (eq. full_temporal_gradient), with
+random draws keyed on the training step and the sample (training_noise.py).
 Deployment: the policy keeps, per batch row, the SSM caches, the AR(2) latent (eq. latent_ar2) and the
 action queue or temporal ensemble, steps one token per control step and rebuilds all of it in ``reset()``.
 """
@@ -31,8 +32,10 @@ from lerobot_chronos.imle import ChunkGenerator, nearest_candidate, sample_candi
 from lerobot_chronos.latent import LatentState, init_latent, latent_ar2_step
 from lerobot_chronos.ssm import SelectiveSSM, SSMCache
 from lerobot_chronos.tokens import StateTokenizer
+from lerobot_chronos.training_noise import TrainingDraws, TrainingNoise
 
 ACTION_IS_PAD = f"{ACTION}_is_pad"
+SAMPLE_INDEX = "index"  # the dataset frame a training sample was drawn at
 _HUB_KWARGS = ("force_download", "resume_download", "proxies", "token", "cache_dir", "local_files_only", "revision")
 
 
@@ -161,11 +164,13 @@ class ChronosModel(nn.Module):
         observations: dict[str, Tensor],
         chunks: Tensor,
         valid: Tensor,
+        draws: TrainingDraws,
         image_features: dict[str, Tensor] | None = None,
     ) -> tuple[Tensor, dict]:
         """Eq. total_loss summed over every valid step of every episode (eq. trajectory_loss_sum), averaged.
 
         observations: key -> (B, T, ...); chunks: (B, T, H, A) expert chunks q*_t; valid: (B, T);
+        draws: the random draws of the n valid steps (training_noise.py);
         image_features: camera key -> cached F_t (B, T, M, d_f) for the cameras not in ``observations``.
         """
         cfg = self.config
@@ -174,15 +179,15 @@ class ChronosModel(nn.Module):
         c = self.condition(y, x)  # (B, T, d_c)
         x_v, c_v, q_star = x[valid], c[valid], chunks[valid]  # (n, d), (n, d_c), (n, H, A)
 
-        candidates = sample_candidates(self.generator, c_v, cfg.imle_samples)  # (n, K, H, A)  eq. imle_samples
+        latents = draws.latents.to(c_v.dtype)  # (n, K, H, A)
+        candidates = sample_candidates(self.generator, c_v, cfg.imle_samples, noise=latents)  # eq. imle_samples
         _, q0, imle_distance = nearest_candidate(candidates, q_star, metric=cfg.imle_distance)  # eq. imle_nearest
         loss_imle = imle_distance.mean()  # eq. imle_objective_nearest
 
         # Bridge from the chosen prior (eq. noisy_bridge, target_acc, acc_loss). q_0 is detached: the bridge
         # refines the prior, it does not train the generator.
         q0 = q0.detach()
-        s = torch.rand(q0.shape[0], device=q0.device, dtype=q0.dtype)
-        noise = torch.randn_like(q0)
+        s, noise = draws.times.to(q0.dtype), draws.bridge_noise.to(q0.dtype)  # (n,), (n, H, A)
         q_s, v_s = noisy_bridge_state(q0, q_star, s, noise, cfg.bridge_sigma_max)
         a_target = target_acceleration(q_s, v_s, s, q0, q_star, cfg.bridge_kp, cfg.bridge_kd)
         loss_acc = F.mse_loss(self.field(q_s, v_s, s, x_v), a_target)
@@ -234,6 +239,7 @@ class ChronosPolicy(PreTrainedPolicy):
         self.model = ChronosModel(config, backbone_weights=backbone_weights)
         if self.feature_cache is not None:
             self.feature_cache.load_backbone(self.model.tokenizer.backbone)
+        self.training_noise = TrainingNoise()  # after the model: its seed draw leaves the initial weights unchanged
         self.reset()
 
     # --- LeRobot API ---------------------------------------------------------------------------------
@@ -267,7 +273,18 @@ class ChronosPolicy(PreTrainedPolicy):
             episodes = batch["episode_index"].reshape(-1).cpu()  # (B,)
             cached_features = self.feature_cache.episode_features(episodes, valid.shape[1])
             image_features = {k: v.to(actions.device) for k, v in cached_features.items()}
-        return self.model.loss(observations, chunks, valid, image_features)
+        if SAMPLE_INDEX not in batch:
+            raise KeyError(
+                f"Chronos keys its training draws on each sample's dataset frame `{SAMPLE_INDEX}`, which a "
+                f"LeRobotDataset item carries; the batch has {sorted(batch)}."
+            )
+        cfg = self.config
+        draws = self.training_noise.draw(
+            batch[SAMPLE_INDEX].reshape(-1), valid.sum(dim=1), cfg.imle_samples, cfg.chunk_size, actions.shape[-1]
+        )
+        if self.training:
+            self.training_noise.advance()
+        return self.model.loss(observations, chunks, valid, draws, image_features)
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
@@ -373,9 +390,12 @@ class ChronosPolicy(PreTrainedPolicy):
 
     @classmethod
     def _load_as_safetensor(cls, model, model_file: str, map_location: str, strict: bool):
-        """Load every weight or fail: LeRobot's default is strict=False, which only logs mismatches."""
+        """Load every weight or fail: LeRobot's default is strict=False, which only logs mismatches. The one
+        exception: a checkpoint without the training-draw state (``training_noise.*``, which deployment never
+        reads) keeps the freshly drawn one."""
         state = load_file(model_file, device=str(map_location) if map_location else "cpu")
         expected = model.state_dict()
+        state = {**{k: v for k, v in expected.items() if k.startswith("training_noise.")}, **state}
         missing = sorted(set(expected) - set(state))
         unexpected = sorted(set(state) - set(expected))
         wrong_shape = sorted(k for k in set(expected) & set(state) if expected[k].shape != state[k].shape)

@@ -14,11 +14,12 @@ from tests.regression_case import make_case
 
 if __name__ == "__main__":
     policy, batch, observation, noise = make_case()
+    weights = {f"weights/{k}": v.clone().contiguous() for k, v in policy.state_dict().items()}  # before the step
     torch.manual_seed(1)
     loss, _ = policy.forward(batch)
     policy.eval()
     chunk = policy.predict_action_chunk(observation, noise=noise)
-    tensors = {f"weights/{k}": v.contiguous() for k, v in policy.state_dict().items()}
+    tensors = dict(weights)
     tensors["expected/loss"] = loss.detach().reshape(1)
     tensors["expected/chunk"] = chunk
     save_file(tensors, Path(__file__).with_name("chronos_regression.safetensors"))
