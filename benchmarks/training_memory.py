@@ -14,7 +14,7 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
 from benchmarks import common
 from lerobot_chronos.configuration_chronos import ChronosConfig
-from lerobot_chronos.modeling_chronos import ACTION_IS_PAD, ChronosPolicy
+from lerobot_chronos.modeling_chronos import ACTION_IS_PAD, SAMPLE_INDEX, ChronosPolicy
 
 
 def training_batch(cfg: ChronosConfig, batch: int, length: int, seed: int = 0) -> dict[str, torch.Tensor]:
@@ -29,6 +29,7 @@ def training_batch(cfg: ChronosConfig, batch: int, length: int, seed: int = 0) -
         OBS_ENV_STATE: torch.randn(batch, window, common.ENV_DIM, generator=g),  # (B, 2T, 7)
         ACTION: torch.randn(batch, window, common.ACTION_DIM, generator=g),  # (B, 2T, 14)
         ACTION_IS_PAD: is_pad,
+        SAMPLE_INDEX: torch.arange(batch) * length,  # (B,) each episode's first frame in a dataset of them
     }
 
 
