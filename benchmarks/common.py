@@ -10,6 +10,7 @@ observations directly (the processor pipelines are not timed). Chronos comes in 
 import argparse
 import contextlib
 import json
+import math
 import os
 import platform
 import statistics
@@ -58,6 +59,14 @@ def paired_ratio(a: list[float | None], b: list[float | None]) -> float | None:
 
 def to_ms(seconds: float | None) -> float | None:
     return None if seconds is None else round(seconds * 1000, 3)
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The 95% Wilson score interval (z = 1.96) of a success rate of ``successes`` out of ``n``, as fractions."""
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def round_ratio(ratio: float | None) -> float | None:

@@ -61,6 +61,7 @@ from pathlib import Path
 
 import torch
 
+from benchmarks.common import wilson_interval
 from lerobot_chronos.pipeline import (
     BIN,
     STOCK_ALOHA_TASKS,
@@ -286,13 +287,15 @@ def run(args: argparse.Namespace) -> dict:
 def table() -> str:
     rows = sorted((json.loads(p.read_text()) for p in RESULTS.glob("*steps.json") if not p.name.startswith("curve_")),
                   key=lambda r: (r["task"], r["policy"], r["train_steps"]))
-    lines = ["| task | chance | policy | success | demos | steps | batch | train s | eval episodes (seeds) |",
-             "|---|---:|---|---:|---:|---:|---|---:|---|"]
+    lines = ["| task | chance | policy | success | 95% Wilson | demos | steps | batch | train s | eval episodes (seeds) |",
+             "|---|---:|---|---:|---:|---:|---:|---|---:|---|"]
     for r in rows:
         chance = f"{100 * CHANCE_LEVELS[r['task']]:.0f}%" if r["task"] in CHANCE_LEVELS else "-"
         resumed = r.get("resumed_from_step")
         steps = f"{r['train_steps']} (resumed at {resumed})" if resumed else r["train_steps"]
-        lines.append(f"| {r['task']} | {chance} | {r['policy']} | {r['success_percent']:.0f}% | {r['demonstrations']} | {steps} | "
+        low, high = wilson_interval(round(r["success_percent"] * r["eval_episodes"] / 100), r["eval_episodes"])
+        lines.append(f"| {r['task']} | {chance} | {r['policy']} | {r['success_percent']:.0f}% | {100 * low:.0f}-{100 * high:.0f}% | "
+                     f"{r['demonstrations']} | {steps} | "
                      f"{r['batch_size']} | {r['seconds']['train']} | {r['eval_episodes']} ({r['eval_seeds'][0]}-{r['eval_seeds'][1]}) |")
     return "\n".join(lines)
 

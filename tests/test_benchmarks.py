@@ -190,3 +190,19 @@ def test_task_success_refuses_contradictory_schedules(argv, message, capsys):
     with pytest.raises(SystemExit) as done:
         task_success.main(["--task", "transfer_cube", "--policy", "act", *argv])
     assert done.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_wilson_interval_matches_its_closed_forms():
+    from benchmarks.common import wilson_interval
+
+    low, high = wilson_interval(0, 10)  # no success: [0, z^2 / (n + z^2)]
+    assert low == 0.0 and math.isclose(high, 1.96**2 / (10 + 1.96**2))
+    low, high = wilson_interval(25, 50)  # symmetric about 1/2
+    assert math.isclose(low + high, 1.0) and math.isclose(high - low, 2 * 1.96 * math.sqrt(0.25 / 50 + 1.96**2 / 1e4) / (1 + 1.96**2 / 50))
+    assert wilson_interval(50, 50)[1] == 1.0
+
+
+def test_the_results_table_in_the_docs_is_the_one_task_success_prints():
+    from benchmarks import task_success
+
+    assert task_success.table() in (REPO / "docs" / "results.md").read_text()
