@@ -37,7 +37,7 @@ def threads():
 
 @pytest.mark.parametrize("name", MODULES)
 def test_every_benchmark_module_answers_help(name, capsys):
-    if name == "representation_figure":
+    if name in ("representation_figure", "learning_curve"):
         pytest.importorskip("matplotlib")  # the bench extra
     module = importlib.import_module(f"benchmarks.{name}")
     with pytest.raises(SystemExit) as done:
@@ -206,3 +206,22 @@ def test_the_results_table_in_the_docs_is_the_one_task_success_prints():
     from benchmarks import task_success
 
     assert task_success.table() in (REPO / "docs" / "results.md").read_text()
+
+
+def test_learning_curve_plots_every_policy_of_the_task(tmp_path):
+    pytest.importorskip("matplotlib")
+    from benchmarks import learning_curve
+
+    for policy, batch in [("act", "8 frames"), ("chronos", "2 episodes")]:
+        points = [{"step": step, "train_seconds": 600 * step, "success_percent": 10.0 * step, "eval_seconds": 60}
+                  for step in (4, 2)]
+        curve = {"task": "transfer_cube", "policy": policy, "batch_size": batch, "train_steps": 4,
+                 "eval_episodes": 50, "machine": "test", "points": points}
+        (tmp_path / f"curve_transfer_cube_{policy}_4steps.json").write_text(json.dumps(curve))
+    curves = learning_curve.load_curves("transfer_cube", tmp_path)
+    assert [c["policy"] for c in curves] == ["act", "chronos"] and [p["step"] for p in curves[0]["points"]] == [2, 4]
+    out = tmp_path / "curve.png"
+    learning_curve.main(["--task", "transfer_cube", "--results", str(tmp_path), "--out", str(out)])
+    assert out.read_bytes().startswith(b"\x89PNG")
+    with pytest.raises(SystemExit, match="No curve files"):
+        learning_curve.main(["--task", "insertion", "--results", str(tmp_path), "--out", str(out)])
