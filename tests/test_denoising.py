@@ -37,10 +37,9 @@ def test_diffusion_loss_is_the_epsilon_error_of_ddpm_forward_process():
     head = DiffusionHead(_denoiser(), train_timesteps=100)
     target, cond = _target_and_cond()
     torch.manual_seed(2)
-    loss = head.loss(target, cond)
-    torch.manual_seed(2)
-    noise = torch.randn_like(target)
-    k = torch.randint(0, 100, (B,))
+    noise, u = torch.randn_like(target), torch.rand(B)
+    loss = head.loss(target, cond, noise, u)
+    k = (u * 100).floor().long()  # uniform over the 100 training timesteps
     abar = head.scheduler.alphas_cumprod[k].view(B, 1, 1)
     noisy = abar.sqrt() * target + (1 - abar).sqrt() * noise
     torch.testing.assert_close(loss, F.mse_loss(head.denoiser(noisy, k / 100, cond), noise))
@@ -50,10 +49,8 @@ def test_flow_matching_loss_is_the_velocity_error_of_the_straight_path():
     head = FlowMatchingHead(_denoiser())
     target, cond = _target_and_cond()
     torch.manual_seed(2)
-    loss = head.loss(target, cond)
-    torch.manual_seed(2)
-    noise = torch.randn_like(target)
-    sigma = torch.rand(B)
+    noise, sigma = torch.randn_like(target), torch.rand(B)
+    loss = head.loss(target, cond, noise, sigma)
     noisy = sigma.view(B, 1, 1) * noise + (1 - sigma.view(B, 1, 1)) * target
     torch.testing.assert_close(loss, F.mse_loss(head.denoiser(noisy, sigma, cond), noise - target))
 

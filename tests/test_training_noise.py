@@ -80,3 +80,16 @@ def test_a_checkpoint_without_the_training_noise_state_loads_with_a_fresh_one(po
     assert int(loaded.training_noise.step) == 0
     for key, value in loaded.model.state_dict().items():
         assert torch.equal(value, weights[f"model.{key}"]), key
+
+
+@pytest.mark.parametrize("generator", ["imle", "regression", "diffusion", "flow_matching"])
+def test_the_loss_of_every_action_head_ignores_the_global_rng(reach_dataset_root, generator):
+    """The ablations' heads draw from the keyed draws too, so their runs resume exactly as the full model's."""
+    cfg = config_for(reach_dataset_root, action_generator=generator, use_bridge=generator in ("imle", "regression"))
+    policy = ChronosPolicy(cfg).eval()  # eval: the step counter stays, so both calls get the same draws
+    batch = first_frames_batch(episode_dataset(reach_dataset_root, cfg), [0, 1])
+    torch.manual_seed(7)
+    first, _ = policy.forward(batch)
+    torch.manual_seed(8)
+    second, _ = policy.forward(batch)
+    assert torch.equal(first, second)

@@ -109,11 +109,11 @@ class DiffusionHead(nn.Module):
     def train_timesteps(self) -> int:
         return self.scheduler.config.num_train_timesteps
 
-    def loss(self, target: Tensor, cond: Tensor) -> Tensor:
+    def loss(self, target: Tensor, cond: Tensor, noise: Tensor, u: Tensor) -> Tensor:
         """E_{k, eps} || eps_theta(sqrt(abar_k) q* + sqrt(1 - abar_k) eps, k, c) - eps ||^2, averaged over entries.
-        target (n, H, A), cond (n, cond_dim)."""
-        noise = torch.randn_like(target)
-        k = torch.randint(0, self.train_timesteps, (target.shape[0],), device=target.device)  # (n,)
+        target (n, H, A), cond (n, cond_dim); the draws: noise eps (n, H, A) ~ N(0, I) and u (n,) ~ U(0, 1), which
+        picks the timestep k = floor(u K) (training_noise.py keys both on the step and the sample)."""
+        k = (u * self.train_timesteps).long().clamp(max=self.train_timesteps - 1)  # (n,) uniform over 0..K-1
         noisy = self.scheduler.add_noise(target, noise, k)  # (n, H, A)
         return F.mse_loss(self.denoiser(noisy, k / self.train_timesteps, cond), noise)
 
@@ -141,11 +141,9 @@ class FlowMatchingHead(nn.Module):
         self.denoiser = denoiser
         self.scheduler = _diffusers().FlowMatchEulerDiscreteScheduler()
 
-    def loss(self, target: Tensor, cond: Tensor) -> Tensor:
+    def loss(self, target: Tensor, cond: Tensor, noise: Tensor, sigma: Tensor) -> Tensor:
         """E_{sigma, noise} || v_theta(x_sigma, sigma, c) - (noise - q*) ||^2, averaged over entries.
-        target (n, H, A), cond (n, cond_dim)."""
-        noise = torch.randn_like(target)
-        sigma = torch.rand(target.shape[0], device=target.device, dtype=target.dtype)  # (n,)
+        target (n, H, A), cond (n, cond_dim); the draws: noise (n, H, A) ~ N(0, I), sigma (n,) ~ U(0, 1)."""
         s = sigma[:, None, None]  # (n, 1, 1)
         noisy = s * noise + (1.0 - s) * target  # (n, H, A), the scheduler's scale_noise
         return F.mse_loss(self.denoiser(noisy, sigma, cond), noise - target)

@@ -221,7 +221,9 @@ class ChronosModel(nn.Module):
         x_v, c_v, q_star = x[valid], c[valid], chunks[valid]  # (n, d), (n, d_c), (n, H, A)
 
         if cfg.denoises:
-            loss_denoising = self.denoising_head.loss(q_star, c_v)
+            # The bridge's draws serve the denoising head: its noise, and s ~ U(0, 1) as its time.
+            noise, u = draws.bridge_noise.to(c_v.dtype), draws.times.to(c_v.dtype)  # (n, H, A), (n,)
+            loss_denoising = self.denoising_head.loss(q_star, c_v, noise, u)
             return loss_denoising, {"loss_denoising": loss_denoising.item()}
         if cfg.action_generator == "imle":
             latents = draws.latents.to(c_v.dtype)  # (n, K, H, A)

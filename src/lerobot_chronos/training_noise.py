@@ -1,7 +1,8 @@
 """The random draws of a training step, keyed on (seed, step, sample) instead of drawn from the global RNG.
 
 Each valid step of each episode draws the K IMLE latents z^(k) (eq. imle_samples), the bridge time s ~ U(0, 1)
-and the bridge noise eps (eq. noisy_bridge). They come from a generator seeded by (seed, step, sample), where
+and the bridge noise eps (eq. noisy_bridge); the diffusion and flow-matching heads of the ablations take that noise
+and that s as their noise and time (denoising.py). They come from a generator seeded by (seed, step, sample), where
 ``seed`` and ``step`` are buffers of the policy, saved with its weights, and ``sample`` is the dataset frame
 ``index`` the episode window was sampled at. Two reasons:
 
