@@ -22,7 +22,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from lerobot_chronos.bridge import sinusoidal_embedding
-from lerobot_chronos.imle import FiLMResidualBlock
+from lerobot_chronos.imle import FiLMResidualBlock, check_sizes
 
 
 def _diffusers():
@@ -46,16 +46,7 @@ class ChunkDenoiser(nn.Module):
 
     def __init__(self, action_dim: int, horizon: int, cond_dim: int, hidden_dim: int, n_blocks: int):
         super().__init__()
-        sizes = (
-            ("action_dim", action_dim),
-            ("horizon", horizon),
-            ("cond_dim", cond_dim),
-            ("hidden_dim", hidden_dim),
-            ("n_blocks", n_blocks),
-        )
-        for name, value in sizes:
-            if value < 1:
-                raise ValueError(f"{name} must be >= 1, got {value!r}.")
+        check_sizes(action_dim=action_dim, horizon=horizon, cond_dim=cond_dim, hidden_dim=hidden_dim, n_blocks=n_blocks)
         if hidden_dim % 2:
             raise ValueError(f"hidden_dim must be even (a sinusoidal time embedding), got {hidden_dim!r}.")
         self.action_dim = action_dim

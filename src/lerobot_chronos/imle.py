@@ -35,6 +35,13 @@ class FiLMResidualBlock(nn.Module):
         return h + self.fc2(self.act((1.0 + scale) * self.fc1(self.norm(h)) + shift))
 
 
+def check_sizes(**sizes: int) -> None:
+    """Refuse a block size below 1, naming it."""
+    for name, value in sizes.items():
+        if value < 1:
+            raise ValueError(f"{name} must be >= 1, got {value!r}.")
+
+
 class ChunkGenerator(nn.Module):
     """G_phi(z, c): maps a latent chunk and the IMLE condition to an action chunk (eq. imle_generator).
 
@@ -47,16 +54,7 @@ class ChunkGenerator(nn.Module):
 
     def __init__(self, action_dim: int, horizon: int, cond_dim: int, hidden_dim: int, n_blocks: int):
         super().__init__()
-        sizes = (
-            ("action_dim", action_dim),
-            ("horizon", horizon),
-            ("cond_dim", cond_dim),
-            ("hidden_dim", hidden_dim),
-            ("n_blocks", n_blocks),
-        )
-        for name, value in sizes:
-            if value < 1:
-                raise ValueError(f"{name} must be >= 1, got {value!r}.")
+        check_sizes(action_dim=action_dim, horizon=horizon, cond_dim=cond_dim, hidden_dim=hidden_dim, n_blocks=n_blocks)
         self.action_dim = action_dim
         self.horizon = horizon
         self.cond_dim = cond_dim
