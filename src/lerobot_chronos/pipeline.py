@@ -100,8 +100,10 @@ def eval_command(checkpoint: Path, task: str, cameras: list[str], out: Path, epi
     """``lerobot-eval`` on this package's env config of ``task``, images at the recorder's size; ``stock_env``:
     on LeRobot's own gym-aloha env (top camera at 480x640 and the joints) instead."""
     if stock_env:
+        # Synchronous envs: LeRobot 0.6.1's async workers (forkserver) re-make the env by its gym id without
+        # importing gym_aloha, which registers it ("Namespace gym_aloha not found"), with or without this plugin.
         env = ["--env.type=aloha", f"--env.task={STOCK_ALOHA_TASKS[task]}",
-               f"--env.episode_length={episode_length(task)}"]
+               f"--env.episode_length={episode_length(task)}", "--eval.use_async_envs=false"]
         return [str(BIN / "lerobot-eval"), f"--policy.path={checkpoint}", *env, f"--eval.n_episodes={episodes}",
                 f"--eval.batch_size={batch_size}", f"--seed={seed}", f"--output_dir={out}", "--policy.device=cpu"]
     if task == MAZE_TASK:
