@@ -186,12 +186,11 @@ def run(args: argparse.Namespace) -> dict:
             flags["markovian"] = True
         flags.update(ALOHA_ABLATIONS.get(args.ablation, {}))
     name = run_name(args)
-    train_dir = work / f"train_{task}_{name}"
+    train_dir, train_log = work / f"train_{task}_{name}", work / f"train_{task}_{name}_{steps}steps.log"
+    clock = TrainingClock(work / f"train_{task}_{name}_segments.json")
     if args.eval_bridge_steps is not None:  # the same weights, another number of bridge steps at inference
         name += f"-bridge{args.eval_bridge_steps}"
     eval_dir = work / f"eval_{task}_{name}_{steps}steps"
-    train_log = work / f"train_{task}_{name}_{steps}steps.log"
-    clock = TrainingClock(work / f"train_{task}_{name}_segments.json")
     earlier_seconds, resumed_from = 0, None
     if args.eval_bridge_steps is not None:
         if trained_steps(train_dir) != steps:
