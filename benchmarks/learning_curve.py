@@ -2,7 +2,7 @@
 the curve files that ``task_success --save-every N --curve`` writes (one point per evaluated checkpoint, with its
 95% Wilson interval as the error bar).
 
-    .venv/bin/python -m benchmarks.learning_curve --task transfer_cube --out benchmarks/results/curve_transfer_cube.png
+    .venv/bin/python -m benchmarks.learning_curve --task transfer_cube --out outputs/benchmarks/curve_transfer_cube.png
 
 Needs matplotlib (the ``bench`` extra).
 """
