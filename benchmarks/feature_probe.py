@@ -4,8 +4,12 @@ On a hub-format transfer-cube recording (top camera only, no object poses), the 
 image_global (tokens.ImageAdapter: per-location projection, attention pooling, rho_img, at the CPU preset's width)
 is trained with a linear read-out to regress the cube's position from F_t of the feature cache, on the first
 episodes, and scored on held-out episodes: R^2 averaged over x, y, z, and the root-mean-square error per axis in
-millimetres (the cube is 20 mm wide; a grasp has a few millimetres to spare). The cube's positions come from a state recording of the same seeds (``lerobot-chronos-record`` without cameras:
-its ``observation.environment_state``); the joints of both recordings must agree frame by frame.
+millimetres (the cube is 20 mm wide; a grasp has a few millimetres to spare). Two variants of the adapter's input,
+each with every seed: ``raw`` F_t, and ``standardised`` F_t (eq. feature_standardisation, the policy's default),
+with the statistics of the training frames. The report also gives how much F_t varies across the M locations of
+a frame against across frames at one location (mean standard deviations). The cube's positions come from a state
+recording of the same seeds (``lerobot-chronos-record`` without cameras: its ``observation.environment_state``); the
+joints of both recordings must agree frame by frame.
 
     .venv/bin/python -m benchmarks.feature_probe --cache outputs/benchmarks/training_cost/cache \\
         --poses outputs/probe/transfer_cube_state --out benchmarks/results/feature_probe.json
@@ -27,7 +31,7 @@ from safetensors.torch import load_file
 from torch import nn
 
 from benchmarks.common import log, machine_info
-from lerobot_chronos.feature_cache import CACHE_DIR, MANIFEST_FILE, CacheManifest
+from lerobot_chronos.feature_cache import CACHE_DIR, MANIFEST_FILE, STATISTICS_ROWS, CacheManifest, feature_statistics
 from lerobot_chronos.presets import CPU_PRESET
 from lerobot_chronos.tokens import ImageAdapter
 
@@ -39,11 +43,15 @@ def read_columns(root: Path, columns: list[str]) -> dict[str, np.ndarray]:
 
 
 def train_probe(features: torch.Tensor, target: torch.Tensor, train: torch.Tensor, test: torch.Tensor,
-                steps: int, batch_size: int, seed: int) -> torch.Tensor:
-    """ImageAdapter + a linear read-out trained with Adam on the ``train`` rows; its predictions of the ``test`` rows."""
+                steps: int, batch_size: int, seed: int, standardise: bool) -> torch.Tensor:
+    """ImageAdapter (with the training rows' feature statistics if ``standardise``) + a linear read-out trained with
+    Adam on the ``train`` rows; its predictions of the ``test`` rows."""
     torch.manual_seed(seed)
-    model = nn.Sequential(ImageAdapter(features.shape[-1], CPU_PRESET["proprio_dim"]),
-                          nn.Linear(CPU_PRESET["proprio_dim"], target.shape[1]))
+    adapter = ImageAdapter(tuple(features.shape[1:]), CPU_PRESET["proprio_dim"])
+    if standardise:
+        mean, std = feature_statistics(features[train].split(STATISTICS_ROWS))
+        adapter.set_feature_statistics(mean, std, len(train))
+    model = nn.Sequential(adapter, nn.Linear(CPU_PRESET["proprio_dim"], target.shape[1]))
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
     for _ in range(steps):
         rows = train[torch.randint(len(train), (batch_size,))]
@@ -81,16 +89,20 @@ def main(argv: list[str] | None = None) -> None:
     train, test = torch.arange(split), torch.arange(split, len(cube))
     log(f"{len(train)} training frames, {len(test)} held-out frames, F_t {tuple(features.shape[1:])}")
 
+    sample = features[::10].float()  # every 10th frame: (n, M, d_f)
+    variation = {"across_locations": round(float(sample.std(1).mean()), 3), "across_frames": round(float(sample.std(0).mean()), 3)}
     rows = []
-    for seed in range(args.seeds):
-        start = time.monotonic()
-        predicted = mean + std * train_probe(features, (cube - mean) / std, train, test, args.steps, args.batch_size, seed)
-        squared_error = ((predicted - cube[test]) ** 2).mean(0)  # (3,) per axis
-        r2 = float((1 - squared_error / cube[test].var(0, unbiased=False)).mean())
-        rows.append({"seed": seed, "held_out_r2": round(r2, 3),
-                     "rmse_mm": [round(1000 * float(e), 1) for e in squared_error.sqrt()],
-                     "seconds": round(time.monotonic() - start)})
-        log(f"seed {seed}: {rows[-1]}")
+    for variant in ("raw", "standardised"):
+        for seed in range(args.seeds):
+            start = time.monotonic()
+            fit = train_probe(features, (cube - mean) / std, train, test, args.steps, args.batch_size, seed,
+                              standardise=variant == "standardised")
+            squared_error = ((mean + std * fit - cube[test]) ** 2).mean(0)  # (3,) per axis
+            r2 = float((1 - squared_error / cube[test].var(0, unbiased=False)).mean())
+            rows.append({"features": variant, "seed": seed, "held_out_r2": round(r2, 3),
+                         "rmse_mm": [round(1000 * float(e), 1) for e in squared_error.sqrt()],
+                         "seconds": round(time.monotonic() - start)})
+            log(f"{variant}, seed {seed}: {rows[-1]}")
     spread = [round(1000 * float(s), 1) for s in cube[test].std(0, unbiased=False)]
     result = {
         "command": "python -m benchmarks.feature_probe " + " ".join(sys.argv[1:] if argv is None else argv),
@@ -98,13 +110,16 @@ def main(argv: list[str] | None = None) -> None:
                   "image_size": manifest.backbone_image_size, "feature_shape": manifest.feature_shape},
         "target": "cube position (x, y, z) in metres, standardised on the training frames for the fit",
         "held_out_cube_std_mm": spread,
+        "feature_std_mean": variation,
         "train_episodes": args.train_episodes, "held_out_episodes": len(manifest.episode_starts) - args.train_episodes,
         "steps": args.steps, "batch_size": args.batch_size, "rows": rows, "machine": machine_info(args.threads),
     }
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"cube position spread on held-out frames (std, mm, x y z): {spread}")
+    print(f"F_t standard deviation, mean: across the locations of a frame {variation['across_locations']}, across "
+          f"frames at a location {variation['across_frames']}")
     for row in rows:
-        print(f"seed {row['seed']}: held-out R^2 {row['held_out_r2']}, RMSE (mm, x y z) {row['rmse_mm']}")
+        print(f"{row['features']}, seed {row['seed']}: held-out R^2 {row['held_out_r2']}, RMSE (mm, x y z) {row['rmse_mm']}")
 
 
 if __name__ == "__main__":

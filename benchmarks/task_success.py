@@ -26,10 +26,13 @@ network, data and budget with the SSM reset at every step, a Markovian baseline 
 regression, diffusion, no_bridge; rows chronos-<KEY>); --seed S another training seed (rows ...-seed<S>);
 --smoothness evaluates with benchmarks.smoothness (lerobot-eval's own rollouts and episode seeds, the executed
 actions kept) and adds the mean absolute jerk and the chunk-boundary jump to the row; --eval-bridge-steps N
-evaluates the finished run again with N bridge integration steps (the same weights; rows ...-bridge<N>):
+evaluates the finished run again with N bridge integration steps (the same weights; rows ...-bridge<N>);
+--ablation-tables prints both tables from the rows evaluated with --smoothness, seeds pooled, with the paper's
+figure of each row beside ours (its setup and budget, not ours: for the ordering only):
 
     .venv/bin/python -m benchmarks.task_success --task insertion --policy chronos --ablation no_bridge --steps 3000 --smoothness
     .venv/bin/python -m benchmarks.task_success --task insertion --policy chronos --steps 3000 --smoothness --eval-bridge-steps 10
+    .venv/bin/python -m benchmarks.task_success --task insertion --steps 3000 --ablation-tables
 
 --save-every N writes a checkpoint every N steps; --curve evaluates each one as well (a learning curve: success
 against optimizer steps and training wall time, benchmarks/results/curve_<task>_<policy>_<steps>steps.json, each
@@ -73,6 +76,7 @@ from lerobot_chronos.pipeline import (
     success_rate,
     train_command,
 )
+from lerobot_chronos.configuration_chronos import ChronosConfig
 from lerobot_chronos.presets import ALOHA_ABLATIONS, CPU_PRESET
 from lerobot_chronos.sim.env_configs import CHANCE_LEVELS
 
@@ -283,9 +287,77 @@ def run(args: argparse.Namespace) -> dict:
     }
 
 
+# The paper's figures on ALOHA insertion (its setup: 50 demonstrations, 50 trials, its budget), printed beside ours
+# to compare orderings only: tab. aloha_ablation by ablation_variant, tab. aloha_steps by N.
+PAPER_ABLATION_SUCCESS = {"full": 90, "regression": 76, "diffusion": 66, "flow_matching": 72, "no_bridge": 86,
+                          "regression_prior": 84, "first_order_schedule": 72}
+PAPER_BRIDGE_STEPS_SUCCESS = {1: 84, 2: 82, 3: 90, 4: 84, 5: 90, 7: 86, 10: 84, 15: 88}
+
+
+def result_rows() -> list[dict]:
+    return [json.loads(p.read_text()) for p in RESULTS.glob("*steps.json") if not p.name.startswith("curve_")]
+
+
+def ablation_variant(row: dict) -> str | None:
+    """The row's line in ablation_table: "full", an ALOHA_ABLATIONS key, or None (another kind of row). Names are
+    run_name's: chronos[-<ablation>][-seed<S>][-bridge<N>]."""
+    name = row["policy"].split("-seed")[0].split("-bridge")[0]
+    if name == "chronos":
+        return "full"
+    ablation = name.removeprefix("chronos-")
+    return ablation if name.startswith("chronos-") and ablation in ALOHA_ABLATIONS else None
+
+
+def in_ablation_tables(row: dict) -> bool:
+    """Rows only the ablation tables show (an ablation, another training seed, the same weights at another N)."""
+    return ablation_variant(row) not in (None, "full") or "-seed" in row["policy"] or "-bridge" in row["policy"]
+
+
+def pooled(rows: list[dict]) -> tuple[int, int]:
+    """Successes and episodes over rows (one per training seed)."""
+    return (sum(round(r["success_percent"] * r["eval_episodes"] / 100) for r in rows), sum(r["eval_episodes"] for r in rows))
+
+
+def ablation_table(task: str, steps: int) -> str:
+    """tab. aloha_ablation on our data: one line per variant (the full model first), every training seed's success,
+    the pooled success over seeds with its 95% Wilson interval, mean |jerk| and chunk jump (means over seeds), and
+    the paper's figure for the same row. Rows evaluated with --smoothness only."""
+    rows = [r for r in result_rows() if r["task"] == task and r["train_steps"] == steps and "-bridge" not in r["policy"]
+            and "mean_abs_jerk" in r]  # evaluated with --smoothness
+    lines = ["| variant | config (over the full model) | seeds: success | pooled | 95% Wilson | mean abs jerk | chunk jump "
+             "| paper |", "|---|---|---|---:|---:|---:|---:|---:|"]
+    for key in ["full", *ALOHA_ABLATIONS]:
+        variant = sorted((r for r in rows if ablation_variant(r) == key), key=lambda r: r["train_seed"])
+        if not variant:
+            continue
+        successes, episodes = pooled(variant)
+        low, high = wilson_interval(successes, episodes)
+        per_seed = ", ".join(f"{r['train_seed']}: {r['success_percent']:.0f}%" for r in variant)
+        config = ", ".join(f"{field}={value}" for field, value in ALOHA_ABLATIONS.get(key, {}).items()) or "-"
+        jerk, jump = (sum(r[k] for r in variant) / len(variant) for k in ("mean_abs_jerk", "chunk_jump"))
+        lines.append(f"| {key} | {config} | {per_seed} | {100 * successes / episodes:.0f}% ({successes}/{episodes}) | "
+                     f"{100 * low:.0f}-{100 * high:.0f}% | {jerk:.3g} | {jump:.3g} | {PAPER_ABLATION_SUCCESS[key]}% |")
+    return "\n".join(lines)
+
+
+def bridge_steps_table(task: str, steps: int) -> str:
+    """tab. aloha_steps on our data: the full model's seed-0 run evaluated with N bridge integration steps; the
+    N it was trained and first evaluated with (ChronosConfig.bridge_steps) is the run's own row."""
+    rows = {r["policy"]: r for r in result_rows() if r["task"] == task and r["train_steps"] == steps and "mean_abs_jerk" in r}
+    by_n = {int(name.removeprefix("chronos-bridge")): r for name, r in rows.items() if name.startswith("chronos-bridge")}
+    if "chronos" in rows:
+        by_n.setdefault(rows["chronos"]["policy_flags"].get("bridge_steps", ChronosConfig.bridge_steps), rows["chronos"])
+    lines = ["| N | success | 95% Wilson | mean abs jerk | chunk jump | paper |", "|---:|---:|---:|---:|---:|---:|"]
+    for n, r in sorted(by_n.items()):
+        successes, episodes = pooled([r])
+        low, high = wilson_interval(successes, episodes)
+        lines.append(f"| {n} | {r['success_percent']:.0f}% ({successes}/{episodes}) | {100 * low:.0f}-{100 * high:.0f}% | "
+                     f"{r['mean_abs_jerk']:.3g} | {r['chunk_jump']:.3g} | {PAPER_BRIDGE_STEPS_SUCCESS[n]}% |")
+    return "\n".join(lines)
+
+
 def table() -> str:
-    rows = sorted((json.loads(p.read_text()) for p in RESULTS.glob("*steps.json") if not p.name.startswith("curve_")),
-                  key=lambda r: (r["task"], r["policy"], r["train_steps"]))
+    rows = sorted((r for r in result_rows() if not in_ablation_tables(r)), key=lambda r: (r["task"], r["policy"], r["train_steps"]))
     lines = ["| task | chance | policy | success | 95% Wilson | demos | steps | batch | train s | eval episodes (seeds) |",
              "|---|---:|---|---:|---:|---:|---:|---|---:|---|"]
     for r in rows:
@@ -327,9 +399,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--cameras", nargs="+", choices=["top"], default=[],
                         help="from pixels on LeRobot's camera setting (transfer_cube and insertion; chronos and act)")
     parser.add_argument("--table", action="store_true", help="print the table of committed results and exit")
+    parser.add_argument("--ablation-tables", action="store_true",
+                        help="print the ablation table and the bridge-steps table of --task at --steps and exit")
     args = parser.parse_args(argv)
     if args.table:
         print(table())
+        return
+    if args.ablation_tables:
+        if not args.task:
+            parser.error("--ablation-tables needs --task (and --steps, the budget of the rows)")
+        print(ablation_table(args.task, args.steps) + "\n\n" + bridge_steps_table(args.task, args.steps))
         return
     if not (args.task and args.policy):
         parser.error("--task and --policy are required (or --table)")

@@ -62,7 +62,8 @@ def candidates(repo_id: str, cache_root: Path, video_root: Path, state_root: Pat
         "chronos_cache": {"label": "Chronos, feature cache", "batch": "2 episodes", "root": cache_root,
                           "flags": ["--policy.type=chronos", *CHRONOS_FLAGS, "--batch_size=2"]},
         "chronos_video": {"label": "Chronos, raw video", "batch": "1 episode", "root": video_root,
-                          "flags": ["--policy.type=chronos", *CHRONOS_FLAGS, "--batch_size=1"]},
+                          "flags": ["--policy.type=chronos", *CHRONOS_FLAGS, "--batch_size=1",
+                                    "--policy.standardize_image_features=false"]},  # its statistics come from a cache
         "act": {"label": "ACT, LeRobot defaults", "batch": "8 frames", "root": video_root,
                 "flags": ["--policy.type=act", "--policy.pretrained_backbone_weights=null", "--batch_size=8"]},
         "chronos_state": {"label": "Chronos, state only", "batch": "2 episodes", "root": state_root,

@@ -22,6 +22,7 @@ from lerobot_chronos.presets import CPU_PRESET
 from lerobot_chronos.sim.env_configs import HIDDEN_GOAL_MAZE_GYM_ID
 
 REPO = Path(__file__).resolve().parents[1]
+ABLATION_STEPS = 3000  # the budget of the ablation rows in docs/results.md
 RESULTS = REPO / "benchmarks" / "results"
 MODULES = ["inference", "latency", "long_episode", "scan", "training_memory", "breakdown", "task_success",
            "memory_choices", "memory_probe", "representation_figure", "expert_success", "training_cost", "smoothness"]
@@ -206,6 +207,49 @@ def test_the_results_table_in_the_docs_is_the_one_task_success_prints():
     from benchmarks import task_success
 
     assert task_success.table() in (REPO / "docs" / "results.md").read_text()
+
+
+def test_ablation_tables_pool_seeds_and_keep_other_rows_out(tmp_path, monkeypatch):
+    from benchmarks import task_success
+    from benchmarks.common import wilson_interval
+
+    monkeypatch.setattr(task_success, "RESULTS", tmp_path)
+
+    def row(name, seed, success, jerk, steps=3000, smoothness=True):
+        r = {"task": "insertion", "policy": name, "train_steps": steps, "train_seed": seed, "eval_episodes": 50,
+             "success_percent": success, "policy_flags": {}, "demonstrations": 50, "batch_size": "2 episodes",
+             "seconds": {"train": 1}, "eval_seeds": [1000, 1049]}
+        if smoothness:
+            r |= {"mean_abs_jerk": jerk, "chunk_jump": 2 * jerk}
+        (tmp_path / f"insertion_{name}_{steps}steps.json").write_text(json.dumps(r))
+
+    row("chronos", 0, 80.0, 0.01)
+    row("chronos-seed1", 1, 60.0, 0.03)
+    row("chronos-no_bridge", 0, 50.0, 0.02)
+    row("chronos-bridge1", 0, 70.0, 0.05)
+    row("chronos-markovian", 0, 10.0, 0.1)  # not a row of the paper's ablation
+    row("chronos-regression", 0, 30.0, 0.1, steps=1000)  # another budget
+    row("chronos-diffusion", 0, 30.0, 0.1, smoothness=False)  # evaluated without the smoothness metric
+    row("diffusion", 0, 20.0, 0.1)  # LeRobot's Diffusion Policy, not the ablation
+    table = task_success.ablation_table("insertion", 3000).splitlines()
+    assert len(table) == 4, table
+    low, high = wilson_interval(70, 100)  # the full model's two seeds pooled: 40 + 30 of 100
+    assert table[2] == (f"| full | - | 0: 80%, 1: 60% | 70% (70/100) | {100 * low:.0f}-{100 * high:.0f}% | 0.02 | 0.04 | 90% |")
+    assert table[3].startswith("| no_bridge | use_bridge=False | 0: 50% | 50% (25/50) |") and table[3].endswith("| 86% |")
+    steps_table = task_success.bridge_steps_table("insertion", 3000).splitlines()
+    assert [line.split(" | ")[0] for line in steps_table[2:]] == ["| 1", "| 5"]  # the run's own row is N = 5
+    assert steps_table[2].endswith("| 0.05 | 0.1 | 84% |")
+    listed = task_success.table()
+    assert "| chronos |" in listed and "chronos-seed1" not in listed and "no_bridge" not in listed
+    assert "chronos-markovian" in listed and "chronos-bridge1" not in listed and "| diffusion |" in listed
+
+
+def test_the_ablation_tables_in_the_docs_are_the_ones_task_success_prints():
+    from benchmarks import task_success
+
+    docs = (REPO / "docs" / "results.md").read_text()
+    assert task_success.ablation_table("insertion", ABLATION_STEPS) in docs
+    assert task_success.bridge_steps_table("insertion", ABLATION_STEPS) in docs
 
 
 def test_learning_curve_plots_every_policy_of_the_task(tmp_path):

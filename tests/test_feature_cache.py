@@ -14,7 +14,7 @@ from lerobot.configs.types import FeatureType
 from lerobot.datasets import LeRobotDataset, LeRobotDatasetMetadata
 from safetensors.torch import load_file
 
-from lerobot_chronos.feature_cache import CACHE_DIR, build_feature_cache, main
+from lerobot_chronos.feature_cache import CACHE_DIR, FEATURE_STD_FLOOR, build_feature_cache, feature_statistics, main
 from lerobot_chronos.latent import init_latent, latent_ar2_step
 from lerobot_chronos.modeling_chronos import ChronosPolicy, episodes_from_windows
 from lerobot_chronos.staging import staged_directory
@@ -65,6 +65,32 @@ def test_policy_on_a_cache_declares_the_camera_and_takes_the_backbone_from_it(ca
     stored = load_file(cache_root / CACHE_DIR / "backbone.safetensors")
     for name, value in policy.model.tokenizer.backbone.trunk.state_dict().items():
         torch.testing.assert_close(value, stored[name], rtol=0, atol=0, msg=name)
+
+
+def test_feature_statistics_are_the_population_moments_with_a_floored_deviation():
+    torch.manual_seed(0)
+    frames = torch.randn(50, 3, 4) * torch.tensor([1.0, 3.0, 0.5, 2.0]) + 5
+    frames[:, 1, 2] = 0.7  # a channel constant on every frame (a dead ReLU): its deviation is floored
+    mean, std = feature_statistics(frames.split(16))  # summed chunk by chunk
+    torch.testing.assert_close(mean, frames.mean(0), rtol=0, atol=1e-5)
+    expected = frames.double().std(0, unbiased=False).clamp_min(FEATURE_STD_FLOOR).float()
+    torch.testing.assert_close(std, expected, rtol=1e-5, atol=1e-6)
+    assert std[1, 2] == FEATURE_STD_FLOOR
+
+
+def test_policy_on_a_cache_standardises_with_the_statistics_of_every_cached_frame(cache_root):
+    """eq. feature_standardisation: the adapter's buffers are the moments of the cached F_t, so the standardised
+    cached features have mean 0 and deviation 1 per location and channel (those above the floor)."""
+    features = load_file(cache_root / CACHE_DIR / f"{CAMERA}.safetensors")["features"].float()  # (14, M, d_f)
+    adapter = cache_policy(cache_root)[0].model.tokenizer.image_adapter(CAMERA)
+    assert int(adapter.statistics_frames) == 14
+    standardised = (features - adapter.feature_mean) / adapter.feature_std
+    live = features.std(0, unbiased=False) > FEATURE_STD_FLOOR
+    assert live.float().mean() > 0.3  # the check is about most channels, not a handful
+    torch.testing.assert_close(standardised.mean(0), torch.zeros_like(adapter.feature_mean), rtol=0, atol=1e-3)
+    torch.testing.assert_close(standardised.std(0, unbiased=False)[live], torch.ones(int(live.sum())), rtol=0, atol=1e-3)
+    unstandardised = cache_policy(cache_root, standardize_image_features=False)[0].model.tokenizer.image_adapter(CAMERA)
+    assert int(unstandardised.statistics_frames) == 0 and bool((unstandardised.feature_std == 1).all())
 
 
 def test_cached_and_raw_paths_give_the_same_tokens_and_actions(reach_image_dataset_root, cache_root):
@@ -172,6 +198,9 @@ def test_lerobot_train_on_the_cache_deploys_on_raw_images(reach_image_dataset_ro
     policy = ChronosPolicy.from_pretrained(checkpoint)
     stored = load_file(cache_root / CACHE_DIR / "backbone.safetensors")
     torch.testing.assert_close(policy.model.tokenizer.backbone.trunk.state_dict()["0.weight"], stored["0.weight"])
+    trained_on = cache_policy(cache_root)[0].model.tokenizer.image_adapter(CAMERA)  # the checkpoint keeps its statistics
+    for name, value in policy.model.tokenizer.image_adapter(CAMERA).named_buffers():
+        torch.testing.assert_close(value, trained_on.get_buffer(name), rtol=0, atol=0, msg=name)
     frame = LeRobotDataset("local/reach", root=reach_image_dataset_root)[0]
     observation = {k: frame[k][None] for k in ("observation.state", "observation.environment_state", CAMERA)}
     assert policy.select_action(observation).shape == (1, 3)

@@ -42,7 +42,7 @@ ACCEPTED_KINDS = ["valid", "extra_keys", "large_finite"]
 def make_policy(**overrides) -> ChronosPolicy:
     torch.manual_seed(0)
     config = ChronosConfig(
-        **{**TINY, "max_episode_length": EPISODE, **overrides},
+        **{**TINY, "max_episode_length": EPISODE, "standardize_image_features": False, **overrides},  # raw images, no cache
         input_features={
             OBS_STATE: PolicyFeature(FeatureType.STATE, (STATE_DIM,)),
             CAMERA: PolicyFeature(FeatureType.VISUAL, IMAGE_SHAPE),

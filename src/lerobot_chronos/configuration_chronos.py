@@ -51,6 +51,11 @@ class ChronosConfig(PreTrainedConfig):
             dataset's (VISUAL is IDENTITY in ``normalization_mapping``), so the feature cache and deployment agree.
         backbone_image_size: (h, w) every camera image is resized to inside the policy before the backbone, in the
             feature cache and at deployment alike; multiples of 14 for DINOv2.
+        standardize_image_features: standardise F_t per location and channel with the statistics of the training
+            frames before the adapter (eq. feature_standardisation, our addition): the feature cache supplies them
+            (``lerobot-chronos-cache-features``), the checkpoint keeps them. Training on raw camera images without a
+            cache needs ``false``. A linear probe on a random frozen ResNet18 places the cube 3x more precisely with
+            them (``docs/results.md``, "Does the frozen image descriptor locate the cube?").
         perception_chunk_size: C, frames per no-grad backbone call (eq. chunk_token_extract).
         pointnet_dims: widths of the shared per-point MLP eta_pc (eq. point_local_feat).
         ssm_layers, ssm_state_dim, ssm_expand, ssm_conv_width, ssm_head_dim: the Mamba-2 style stack.
@@ -133,6 +138,7 @@ class ChronosConfig(PreTrainedConfig):
     vision_backbone: Literal["resnet18", "dinov2_vits14"] = "resnet18"
     pretrained_backbone_weights: str | None = "DEFAULT"
     backbone_image_size: tuple[int, int] = (240, 320)
+    standardize_image_features: bool = True
     perception_chunk_size: int = 64
     pointnet_dims: tuple[int, ...] = (64, 128, 256, 512)
 

@@ -41,6 +41,8 @@ CACHE_DIR = "image_features"
 MANIFEST_FILE = "manifest.json"
 BACKBONE_FILE = "backbone.safetensors"
 CACHE_COMMAND = "lerobot-chronos-cache-features"
+FEATURE_STD_FLOOR = 1e-2  # eq. feature_standardisation; typical frame-to-frame deviations are 0.1-1 (random ResNet18)
+STATISTICS_ROWS = 1024  # cached frames per read when computing the statistics
 
 
 @dataclass(frozen=True)
@@ -123,6 +125,13 @@ class FeatureCache:
         """Give the policy's frozen backbone the exact weights that computed the cache."""
         encoder.trunk.load_state_dict(load_file(self.root / CACHE_DIR / BACKBONE_FILE), strict=True)
 
+    def feature_statistics(self, key: str) -> tuple[Tensor, Tensor]:
+        """Mean and standard deviation (M, d_f) of F_t over every cached frame of camera ``key``
+        (eq. feature_standardisation)."""
+        with safe_open(self.root / CACHE_DIR / f"{key}.safetensors", framework="pt") as f:
+            rows = f.get_slice("features")
+            return feature_statistics(rows[i : i + STATISTICS_ROWS] for i in range(0, self.manifest.total_frames, STATISTICS_ROWS))
+
     def episode_features(self, episode_index: Tensor, horizon: int) -> dict[str, Tensor]:
         """F_t of every step of B whole episodes: camera key -> (B, horizon, M, d_f) float16, from t = 0, zeros past
         each episode's end. episode_index: (B,) the episodes' indices in the dataset."""
@@ -137,6 +146,19 @@ class FeatureCache:
                     features[b, :length] = rows[start : start + length]
             out[key] = features
         return out
+
+
+def feature_statistics(chunks) -> tuple[Tensor, Tensor]:
+    """Mean and standard deviation (M, d_f) over the frames of an iterable of (n, M, d_f) chunks of F_t, summed in
+    float64; the deviation is floored at FEATURE_STD_FLOOR, since a ReLU channel can be zero on every training
+    frame and positive on a new one."""
+    count, total, squares = 0, 0.0, 0.0
+    for chunk in chunks:
+        chunk = chunk.to(torch.float64)
+        count, total, squares = count + len(chunk), total + chunk.sum(0), squares + chunk.square().sum(0)
+    mean = total / count
+    std = (squares / count - mean.square()).clamp_min(0).sqrt()
+    return mean.float(), std.clamp_min(FEATURE_STD_FLOOR).float()
 
 
 def build_feature_cache(

@@ -36,7 +36,7 @@ from torch import Tensor, nn
 from lerobot_chronos.bridge import AccelerationField, integrate_bridge, noisy_bridge_state, target_acceleration
 from lerobot_chronos.configuration_chronos import OBS_POINT_CLOUD, ChronosConfig
 from lerobot_chronos.denoising import ChunkDenoiser, DiffusionHead, FlowMatchingHead
-from lerobot_chronos.feature_cache import FeatureCache
+from lerobot_chronos.feature_cache import CACHE_COMMAND, FeatureCache
 from lerobot_chronos.imle import ChunkGenerator, nearest_candidate, sample_candidates
 from lerobot_chronos.latent import LatentState, init_latent, latent_ar2_step
 from lerobot_chronos.processor_chronos import check_saved_processors
@@ -292,6 +292,11 @@ class ChronosPolicy(PreTrainedPolicy):
         self.model = ChronosModel(config, backbone_weights=backbone_weights)
         if self.feature_cache is not None:
             self.feature_cache.load_backbone(self.model.tokenizer.backbone)
+            if config.standardize_image_features:  # eq. feature_standardisation, over every cached frame
+                for key in self.feature_cache.manifest.cameras:
+                    mean, std = self.feature_cache.feature_statistics(key)
+                    adapter = self.model.tokenizer.image_adapter(key)
+                    adapter.set_feature_statistics(mean, std, self.feature_cache.manifest.total_frames)
         self.training_noise = TrainingNoise()  # after the model: its seed draw leaves the initial weights unchanged
         self.reset()
 
@@ -318,6 +323,15 @@ class ChronosPolicy(PreTrainedPolicy):
         cached = list(self.feature_cache.manifest.cameras) if self.feature_cache is not None else []
         keys = [k for k in self._input_keys() if k not in cached]
         self._check_inputs(batch, [*keys, ACTION], leading_dims=2)
+        if self.config.standardize_image_features:
+            unset = [k for k in self.config.image_features if not self.model.tokenizer.image_adapter(k).statistics_frames]
+            if unset:
+                raise ValueError(
+                    f"Chronos standardises the frozen features of {unset} with their statistics over the training "
+                    f"frames (eq. feature_standardisation), which come from the feature cache: build it with "
+                    f"{CACHE_COMMAND} and train with --dataset.root=<the cache>, or train on raw images without "
+                    "them: --policy.standardize_image_features=false."
+                )
         observations, actions, valid = episodes_from_windows(batch, keys, self.config.max_episode_length)
         chunks = action_chunks(actions, valid, self.config.chunk_size)
         image_features = {}

@@ -125,17 +125,35 @@ def _build_trunk(name: str, weights: str | None, image_size: tuple[int, int]) ->
 
 
 class ImageAdapter(nn.Module):
-    """Adapter and rho_img of eq. image_global: per-location projection, then attention pooling over the
-    M spatial tokens, (..., M, d_f) -> (..., out_dim)."""
+    """Adapter and rho_img of eq. image_global: F_t standardised per location and channel with the statistics of
+    the training frames (eq. feature_standardisation), per-location projection, then attention pooling over the
+    M spatial tokens, (..., M, d_f) -> (..., out_dim).
 
-    def __init__(self, feature_dim: int, out_dim: int):
+    The statistics are buffers (saved with the checkpoint, so deployment standardises as training did), the
+    identity until ``set_feature_statistics``; ``statistics_frames`` counts the frames they came from (0: unset).
+    """
+
+    def __init__(self, feature_shape: tuple[int, int], out_dim: int):
         super().__init__()
-        self.adapter = nn.Sequential(nn.Linear(feature_dim, out_dim), nn.GELU())
+        self.register_buffer("feature_mean", torch.zeros(feature_shape))
+        self.register_buffer("feature_std", torch.ones(feature_shape))
+        self.register_buffer("statistics_frames", torch.zeros((), dtype=torch.long))
+        self.adapter = nn.Sequential(nn.Linear(feature_shape[1], out_dim), nn.GELU())
         self.score = nn.Linear(out_dim, 1)
         self.rho = nn.Sequential(nn.Linear(out_dim, out_dim), nn.LayerNorm(out_dim))
 
+    def set_feature_statistics(self, mean: Tensor, std: Tensor, frames: int) -> None:
+        """mean, std: (M, d_f) of F_t over ``frames`` training frames (feature_cache.feature_statistics)."""
+        if mean.shape != self.feature_mean.shape or std.shape != self.feature_std.shape:
+            raise ValueError(f"Feature statistics of shape {tuple(mean.shape)} / {tuple(std.shape)} do not fit "
+                             f"F_t of shape {tuple(self.feature_mean.shape)}.")
+        self.feature_mean.copy_(mean)
+        self.feature_std.copy_(std)
+        self.statistics_frames.fill_(frames)
+
     def forward(self, features: Tensor) -> Tensor:
-        a = self.adapter(features.to(self.score.weight.dtype))  # (..., M, out_dim)
+        standardised = (features.to(self.feature_mean.dtype) - self.feature_mean) / self.feature_std  # (..., M, d_f)
+        a = self.adapter(standardised.to(self.score.weight.dtype))  # (..., M, out_dim)
         weights = torch.softmax(self.score(a), dim=-2)  # (..., M, 1)
         return self.rho((weights * a).sum(dim=-2))  # (..., out_dim)
 
@@ -184,11 +202,15 @@ class StateTokenizer(nn.Module):
         self.backbone = (
             FrozenImageEncoder(backbone, backbone_weights, backbone_image_size) if self.image_keys else None
         )
-        feature_dim = BACKBONE_FEATURE_DIMS[backbone]
-        self.adapters = nn.ModuleDict({_name(k): ImageAdapter(feature_dim, descriptor_dim) for k in self.image_keys})
+        feature_shape = backbone_feature_shape(backbone, backbone_image_size)  # (M, d_f)
+        self.adapters = nn.ModuleDict({_name(k): ImageAdapter(feature_shape, descriptor_dim) for k in self.image_keys})
         n_descriptors = len(self.image_keys) + len(self.vector_keys) + (self.point_cloud is not None)
         self.fuse = nn.Linear(n_descriptors * descriptor_dim, token_dim)  # W_x, b_x
         self.norm = nn.LayerNorm(token_dim)
+
+    def image_adapter(self, key: str) -> ImageAdapter:
+        """The adapter (and its feature statistics) of camera ``key``."""
+        return self.adapters[_name(key)]
 
     def image_features(self, images: Tensor) -> Tensor:
         """F_t of eq. image_features for (B, L, 3, H, W) images: (B, L, M, d_f), in no-grad chunks of C frames."""
