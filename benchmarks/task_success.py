@@ -364,7 +364,7 @@ def table() -> str:
         chance = f"{100 * CHANCE_LEVELS[r['task']]:.0f}%" if r["task"] in CHANCE_LEVELS else "-"
         resumed = r.get("resumed_from_step")
         steps = f"{r['train_steps']} (resumed at {resumed})" if resumed else r["train_steps"]
-        low, high = wilson_interval(round(r["success_percent"] * r["eval_episodes"] / 100), r["eval_episodes"])
+        low, high = wilson_interval(*pooled([r]))
         lines.append(f"| {r['task']} | {chance} | {r['policy']} | {r['success_percent']:.0f}% | {100 * low:.0f}-{100 * high:.0f}% | "
                      f"{r['demonstrations']} | {steps} | "
                      f"{r['batch_size']} | {r['seconds']['train']} | {r['eval_episodes']} ({r['eval_seeds'][0]}-{r['eval_seeds'][1]}) |")
