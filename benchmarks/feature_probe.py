@@ -43,14 +43,13 @@ def read_columns(root: Path, columns: list[str]) -> dict[str, np.ndarray]:
 
 
 def train_probe(features: torch.Tensor, target: torch.Tensor, train: torch.Tensor, test: torch.Tensor,
-                steps: int, batch_size: int, seed: int, standardise: bool) -> torch.Tensor:
-    """ImageAdapter (with the training rows' feature statistics if ``standardise``) + a linear read-out trained with
-    Adam on the ``train`` rows; its predictions of the ``test`` rows."""
+                steps: int, batch_size: int, seed: int, statistics: tuple[torch.Tensor, torch.Tensor] | None) -> torch.Tensor:
+    """ImageAdapter (standardising with the training rows' feature ``statistics``, mean and std, unless None) + a
+    linear read-out trained with Adam on the ``train`` rows; its predictions of the ``test`` rows."""
     torch.manual_seed(seed)
     adapter = ImageAdapter(tuple(features.shape[1:]), CPU_PRESET["proprio_dim"])
-    if standardise:
-        mean, std = feature_statistics(features[train].split(STATISTICS_ROWS))
-        adapter.set_feature_statistics(mean, std, len(train))
+    if statistics is not None:
+        adapter.set_feature_statistics(*statistics, len(train))
     model = nn.Sequential(adapter, nn.Linear(CPU_PRESET["proprio_dim"], target.shape[1]))
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
     for _ in range(steps):
@@ -91,12 +90,13 @@ def main(argv: list[str] | None = None) -> None:
 
     sample = features[::10].float()  # every 10th frame: (n, M, d_f)
     variation = {"across_locations": round(float(sample.std(1).mean()), 3), "across_frames": round(float(sample.std(0).mean()), 3)}
+    statistics = {"raw": None, "standardised": feature_statistics(features[:split].split(STATISTICS_ROWS))}
     rows = []
     for variant in ("raw", "standardised"):
         for seed in range(args.seeds):
             start = time.monotonic()
             fit = train_probe(features, (cube - mean) / std, train, test, args.steps, args.batch_size, seed,
-                              standardise=variant == "standardised")
+                              statistics[variant])
             squared_error = ((mean + std * fit - cube[test]) ** 2).mean(0)  # (3,) per axis
             r2 = float((1 - squared_error / cube[test].var(0, unbiased=False)).mean())
             rows.append({"features": variant, "seed": seed, "held_out_r2": round(r2, 3),

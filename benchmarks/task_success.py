@@ -299,9 +299,9 @@ def result_rows() -> list[dict]:
 
 
 def ablation_variant(row: dict) -> str | None:
-    """The row's line in ablation_table: "full", an ALOHA_ABLATIONS key, or None (another kind of row). Names are
-    run_name's: chronos[-<ablation>][-seed<S>][-bridge<N>]."""
-    name = row["policy"].split("-seed")[0].split("-bridge")[0]
+    """The row's line in ablation_table: "full", an ALOHA_ABLATIONS key, or None (another kind of row, including
+    the same weights at another N, ...-bridge<N>). Names are run_name's: chronos[-<ablation>][-seed<S>]."""
+    name = row["policy"].split("-seed")[0]
     if name == "chronos":
         return "full"
     ablation = name.removeprefix("chronos-")
@@ -322,8 +322,7 @@ def ablation_table(task: str, steps: int) -> str:
     """tab. aloha_ablation on our data: one line per variant (the full model first), every training seed's success,
     the pooled success over seeds with its 95% Wilson interval, mean |jerk| and chunk jump (means over seeds), and
     the paper's figure for the same row. Rows evaluated with --smoothness only."""
-    rows = [r for r in result_rows() if r["task"] == task and r["train_steps"] == steps and "-bridge" not in r["policy"]
-            and "mean_abs_jerk" in r]  # evaluated with --smoothness
+    rows = [r for r in result_rows() if r["task"] == task and r["train_steps"] == steps and "mean_abs_jerk" in r]
     lines = ["| variant | config (over the full model) | seeds: success | pooled | 95% Wilson | mean abs jerk | chunk jump "
              "| paper |", "|---|---|---|---:|---:|---:|---:|---:|"]
     for key in ["full", *ALOHA_ABLATIONS]:
