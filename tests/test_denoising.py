@@ -33,7 +33,7 @@ class Oracle(torch.nn.Module):
         return self.output(sample, tau, self.target)
 
 
-def test_diffusion_loss_is_the_epsilon_error_of_ddpm_forward_process():
+def test_diffusion_loss_is_the_clean_chunk_error_of_ddpm_forward_process():
     head = DiffusionHead(_denoiser(), train_timesteps=100)
     target, cond = _target_and_cond()
     torch.manual_seed(2)
@@ -42,7 +42,7 @@ def test_diffusion_loss_is_the_epsilon_error_of_ddpm_forward_process():
     k = (u * 100).floor().long()  # uniform over the 100 training timesteps
     abar = head.scheduler.alphas_cumprod[k].view(B, 1, 1)
     noisy = abar.sqrt() * target + (1 - abar).sqrt() * noise
-    torch.testing.assert_close(loss, F.mse_loss(head.denoiser(noisy, k / 100, cond), noise))
+    torch.testing.assert_close(loss, F.mse_loss(head.denoiser(noisy, k / 100, cond), target))
 
 
 def test_flow_matching_loss_is_the_velocity_error_of_the_straight_path():
@@ -56,20 +56,24 @@ def test_flow_matching_loss_is_the_velocity_error_of_the_straight_path():
 
 
 @pytest.mark.parametrize("n_steps", [1, 3, 10])
-def test_ddim_with_the_exact_noise_prediction_lands_on_the_target(n_steps):
-    """eps*(x, k) = (x - sqrt(abar_k) q*) / sqrt(1 - abar_k): DDIM (eta = 0) recovers q* from any start."""
+def test_ddim_with_the_exact_clean_chunk_prediction_follows_the_ddim_path_to_the_target(n_steps):
+    """x*(x, k) = q*: each DDIM step (eta = 0) maps x_k to sqrt(abar_prev) q* + sqrt(1 - abar_prev) eps_k with
+    eps_k = (x_k - sqrt(abar_k) q*) / sqrt(1 - abar_k), and the last one (abar_prev = 1) lands on q*."""
     target, cond = _target_and_cond()
     head = DiffusionHead(_denoiser(), train_timesteps=100)
     abar = head.scheduler.alphas_cumprod
-
-    def exact_eps(sample, tau, q):
-        a = abar[(tau * 100).round().long()].view(-1, 1, 1)
-        return (sample - a.sqrt() * q) / (1 - a).sqrt()
-
-    head.denoiser = Oracle(target, exact_eps)
-    out = head.sample(torch.randn(B, H, A, generator=torch.Generator().manual_seed(3)), cond, n_steps)
-    torch.testing.assert_close(out, target, atol=1e-4, rtol=0)
+    head.denoiser = Oracle(target, lambda sample, tau, q: q)
+    start = torch.randn(B, H, A, generator=torch.Generator().manual_seed(3))
+    out = head.sample(start, cond, n_steps)
+    torch.testing.assert_close(out, target, atol=1e-5, rtol=0)
     assert len(head.scheduler.timesteps) == n_steps
+
+    steps = head.scheduler.timesteps.tolist()
+    k, prev = steps[0], steps[1] if n_steps > 1 else -1
+    eps = (start - abar[k].sqrt() * target) / (1 - abar[k]).sqrt()
+    a_prev = abar[prev] if prev >= 0 else torch.tensor(1.0)
+    expected = a_prev.sqrt() * target + (1 - a_prev).sqrt() * eps
+    torch.testing.assert_close(head.scheduler.step(target, k, start).prev_sample, expected, atol=1e-5, rtol=0)
 
 
 @pytest.mark.parametrize("n_steps", [1, 3, 10])

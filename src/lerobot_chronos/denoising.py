@@ -37,7 +37,7 @@ def _diffusers():
 
 
 class ChunkDenoiser(nn.Module):
-    """eps_theta(x_tau, tau, c) or v_theta(x_tau, tau, c): the noisy chunk as one point of R^D (eq. q_dim), lifted to
+    """x_theta(x_tau, tau, c) or v_theta(x_tau, tau, c): the noisy chunk as one point of R^D (eq. q_dim), lifted to
     hidden_dim, n_blocks FiLM residual MLP blocks conditioned on proj(c) + time_mlp(emb(tau)), projected back.
 
     The same block as the IMLE generator G (eq. imle_generator) at the same width and depth, with diffusion time
@@ -77,13 +77,18 @@ class ChunkDenoiser(nn.Module):
 
 
 class DiffusionHead(nn.Module):
-    """Denoising diffusion on the chunk, as LeRobot's Diffusion Policy with ``noise_scheduler_type="DDIM"``: trained
-    to predict the noise (epsilon) of DDPM's forward process with the squared-cosine betas over ``train_timesteps``
-    steps, sampled with DDIM (eta = 0: deterministic given the initial noise) in ``n_steps`` steps on diffusers'
-    default ("leading") timestep spacing, as LeRobot's: 90, 80, ..., 0 for 10 of 100 steps.
+    """Denoising diffusion on the chunk, as LeRobot's Diffusion Policy with ``noise_scheduler_type="DDIM"`` and
+    ``prediction_type="sample"``: trained to predict the clean chunk q* from DDPM's forward process with the
+    squared-cosine betas over ``train_timesteps`` steps, sampled with DDIM (eta = 0: deterministic given the
+    initial noise) in ``n_steps`` steps on diffusers' default ("leading") timestep spacing, as LeRobot's: 90, 80,
+    ..., 0 for 10 of 100 steps.
 
-    Deviation from LeRobot's defaults: no clipping of the predicted clean sample (``clip_sample=False``), because
-    Chronos normalises actions by mean and standard deviation, not into [-1, 1].
+    Deviations from LeRobot's defaults. The clean chunk is the prediction, not the noise (LeRobot's default
+    ``"epsilon"``): the clean chunk recovered from a predicted noise, (x_k - sqrt(1 - abar_k) eps) / sqrt(abar_k),
+    carries the noise error times 1 / sqrt(abar_k) (7 at k = 90 of 100, 32 at k = 98), and the epsilon head
+    failed every insertion episode (``docs/results.md``, "The paper's action-head ablations"). No clipping of the
+    predicted chunk (``clip_sample=False``), because Chronos normalises actions by mean and standard deviation,
+    not into [-1, 1].
     """
 
     def __init__(self, denoiser: ChunkDenoiser, train_timesteps: int):
@@ -93,7 +98,7 @@ class DiffusionHead(nn.Module):
             num_train_timesteps=train_timesteps,
             beta_schedule="squaredcos_cap_v2",
             clip_sample=False,
-            prediction_type="epsilon",
+            prediction_type="sample",
         )
 
     @property
@@ -101,12 +106,12 @@ class DiffusionHead(nn.Module):
         return self.scheduler.config.num_train_timesteps
 
     def loss(self, target: Tensor, cond: Tensor, noise: Tensor, u: Tensor) -> Tensor:
-        """E_{k, eps} || eps_theta(sqrt(abar_k) q* + sqrt(1 - abar_k) eps, k, c) - eps ||^2, averaged over entries.
+        """E_{k, eps} || x_theta(sqrt(abar_k) q* + sqrt(1 - abar_k) eps, k, c) - q* ||^2, averaged over entries.
         target (n, H, A), cond (n, cond_dim); the draws: noise eps (n, H, A) ~ N(0, I) and u (n,) ~ U(0, 1), which
         picks the timestep k = floor(u K) (training_noise.py keys both on the step and the sample)."""
         k = (u * self.train_timesteps).long().clamp(max=self.train_timesteps - 1)  # (n,) uniform over 0..K-1
         noisy = self.scheduler.add_noise(target, noise, k)  # (n, H, A)
-        return F.mse_loss(self.denoiser(noisy, k / self.train_timesteps, cond), noise)
+        return F.mse_loss(self.denoiser(noisy, k / self.train_timesteps, cond), target)
 
     def sample(self, noise: Tensor, cond: Tensor, n_steps: int) -> Tensor:
         """The chunk denoised from ``noise`` (B, H, A) in ``n_steps`` DDIM steps, like LeRobot's
@@ -115,8 +120,8 @@ class DiffusionHead(nn.Module):
         sample = noise
         for k in self.scheduler.timesteps:
             tau = (k / self.train_timesteps).expand(sample.shape[0])  # (B,)
-            eps = self.denoiser(sample, tau, cond)  # (B, H, A)
-            sample = self.scheduler.step(eps, k, sample).prev_sample
+            clean = self.denoiser(sample, tau, cond)  # (B, H, A), the predicted q*
+            sample = self.scheduler.step(clean, k, sample).prev_sample
         return sample
 
 
