@@ -167,7 +167,10 @@ def test_a_directory_moved_aside_by_a_killed_run_is_put_back(tmp_path):
 def start_recorder(root: Path) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "lerobot_chronos.sim.record", "--task", "transfer_cube", "--num-episodes", "20",
            "--root", str(root), "--no-progress"]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # SIGINT as from a terminal's Ctrl-C: a suite started as a shell's background job runs with SIGINT ignored,
+    # which the child would inherit (Python then installs no KeyboardInterrupt handler and records to the end).
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def wait_until_recording(root: Path, child: subprocess.Popen, timeout: float = 180.0) -> None:
