@@ -7,6 +7,7 @@ table of all results.
 
     .venv/bin/python -m benchmarks.task_success --task transfer_cube --policy chronos
     .venv/bin/python -m benchmarks.task_success --task transfer_cube --policy act --steps 10000 --save-every 2000 --curve
+    .venv/bin/python -m benchmarks.task_success --task transfer_cube --policy act --steps 10000 --save-every 2000 --curve --evaluate-saved
     .venv/bin/python -m benchmarks.task_success --task transfer_cube --policy act --steps 10000 --save-every 2000 --curve --resume
     .venv/bin/python -m benchmarks.task_success --task put_back --policy chronos --steps 5000 --extend
     .venv/bin/python -m benchmarks.task_success --task put_back --policy chronos --steps 5000 --markovian
@@ -38,7 +39,9 @@ figure of each row beside ours (its setup and budget, not ours: for the ordering
 against optimizer steps and training wall time, benchmarks/results/curve_<task>_<policy>_<steps>steps.json, each
 point written as it comes). --resume continues an interrupted run (a run longer than one sitting) at its own --steps
 with lerobot-train's own --resume from its last checkpoint: same data order, weights, optimizer moments and one
-learning-rate schedule; then the evaluations that are missing. Training seconds count each segment up to its last
+learning-rate schedule; then the evaluations that are missing. --curve --evaluate-saved evaluates the checkpoints
+the run has saved so far without training (beside the training run, or after it was interrupted), and the run's
+own evaluations later skip them. Training seconds count each segment up to its last
 checkpoint (work lost to an interruption is not counted). --extend trains a finished run on to a larger --steps;
 LeRobot fits the cosine schedule to the new total, so the learning rate restarts from that longer curve's value at
 the resumed step (a warm restart); the row adds the earlier rows' training seconds.
@@ -163,11 +166,16 @@ def run_name(args: argparse.Namespace) -> str:
 def run(args: argparse.Namespace) -> dict:
     """Record (once per task), train, evaluate; returns the row of the final checkpoint. With --curve, every
     checkpoint (one each --save-every steps) is evaluated too, each point written to the curve file as it comes.
-    With --eval-bridge-steps N, only evaluates the pair's finished run with N bridge steps."""
+    With --eval-bridge-steps N, only evaluates the pair's finished run with N bridge steps. With --evaluate-saved,
+    only evaluates the curve's checkpoints saved so far, and returns None unless the run has finished."""
     task, policy, episodes, steps, work, cameras = args.task, args.policy, args.episodes, args.steps, args.work, args.cameras
     eval_episodes, eval_seed, resume, extend = args.eval_episodes, args.eval_seed, args.resume, args.extend
     suffix = "".join(f"_{c}" for c in cameras)
     data, repo_id = work / f"data_{task}_{episodes}{suffix}", f"local/{task}_scripted{suffix}"
+    name = run_name(args)
+    train_dir, train_log = work / f"train_{task}_{name}", work / f"train_{task}_{name}_{steps}steps.log"
+    if args.evaluate_saved and not saved_checkpoints(train_dir):
+        raise SystemExit(f"{train_dir} has no saved checkpoint to evaluate yet.")
     work.mkdir(parents=True, exist_ok=True)
     record_seconds = cache_seconds = None
     if not (data / "meta" / "info.json").exists():
@@ -189,8 +197,6 @@ def run(args: argparse.Namespace) -> dict:
         if args.markovian:
             flags["markovian"] = True
         flags.update(ALOHA_ABLATIONS.get(args.ablation, {}))
-    name = run_name(args)
-    train_dir, train_log = work / f"train_{task}_{name}", work / f"train_{task}_{name}_{steps}steps.log"
     clock = TrainingClock(work / f"train_{task}_{name}_segments.json")
     if args.eval_bridge_steps is not None:  # the same weights, another number of bridge steps at inference
         name += f"-bridge{args.eval_bridge_steps}"
@@ -199,6 +205,8 @@ def run(args: argparse.Namespace) -> dict:
     if args.eval_bridge_steps is not None:
         if trained_steps(train_dir) != steps:
             raise SystemExit(f"--eval-bridge-steps evaluates the finished {steps}-step run in {train_dir}; train it first.")
+    elif args.evaluate_saved:  # no training: the checkpoints saved so far
+        pass
     elif resume:  # the interrupted run goes on at its own --steps: one learning-rate schedule
         started_with = json.loads((last_checkpoint(train_dir) / "pretrained_model" / "train_config.json").read_text())["steps"]
         if not clock.path.exists():
@@ -275,7 +283,10 @@ def run(args: argparse.Namespace) -> dict:
                 points.append(evaluate(step))
                 curve_file.write_text(json.dumps({**row, "save_every": args.save_every, "points": points,
                                                   "machine": machine()}, indent=2) + "\n")
-    final = next((p for p in points if p["step"] == steps), None) or evaluate(steps)
+    final = next((p for p in points if p["step"] == steps), None)
+    if final is None and args.evaluate_saved:  # the run has not reached its last step: its curve so far
+        return None
+    final = final or evaluate(steps)
     return {
         **row,
         "success_percent": final["success_percent"],
@@ -386,6 +397,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--save-every", type=int, help="a checkpoint every N steps (default: only the last)")
     parser.add_argument("--curve", action="store_true",
                         help="evaluate every checkpoint; points go to benchmarks/results/curve_<task>_<policy>_<steps>steps.json")
+    parser.add_argument("--evaluate-saved", action="store_true",
+                        help="with --curve: evaluate the checkpoints saved so far without training (beside the run, or after it stopped)")
     parser.add_argument("--imle-samples", type=int, help="Chronos only: IMLE candidates K (default: ChronosConfig.imle_samples)")
     parser.add_argument("--markovian", action="store_true", help="Chronos only: the ablation without history")
     parser.add_argument("--ablation", choices=sorted(ALOHA_ABLATIONS),
@@ -423,6 +436,9 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--save-every is a number of steps between checkpoints, at most --steps")
     if args.curve and args.save_every is None:
         parser.error("--curve evaluates the checkpoints that --save-every N writes")
+    if args.evaluate_saved and (not args.curve or args.resume or args.extend):
+        parser.error("--evaluate-saved evaluates a --curve run's saved checkpoints without training: with --curve, "
+                     "without --resume or --extend")
     if args.ablation and args.policy != "chronos":
         parser.error("--ablation is one of Chronos's action-head ablations, for --policy chronos only")
     if args.eval_bridge_steps is not None and (args.policy != "chronos" or args.curve or args.resume or args.extend):
@@ -430,6 +446,9 @@ def main(argv: list[str] | None = None) -> None:
     if args.eval_bridge_steps is not None and ALOHA_ABLATIONS.get(args.ablation, {}).get("use_bridge", True) is False:
         parser.error(f"--eval-bridge-steps needs the bridge, which the ablation {args.ablation} has not")
     result = run(args)
+    if result is None:
+        print(f"evaluated the saved checkpoints: {RESULTS / f'curve_{args.task}_{run_name(args)}_{args.steps}steps.json'}")
+        return
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.task}_{result['policy']}_{args.steps}steps.json").write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2))

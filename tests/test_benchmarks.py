@@ -170,6 +170,40 @@ def test_training_clock_counts_each_segment_up_to_its_last_checkpoint(tmp_path):
     assert TrainingClock(tmp_path / "segments.json").starts == clock.starts  # kept across invocations
 
 
+def test_evaluate_saved_evaluates_only_the_curve_points_missing_and_writes_no_row(tmp_path, monkeypatch, capsys):
+    """A 10-step ACT curve run interrupted after saving steps 2 and 4, step 2 already on the curve: --evaluate-saved
+    runs lerobot-eval once, on step 4's weights, adds that point, trains nothing and writes no result row; a run
+    with no checkpoint yet is refused before anything is recorded."""
+    from benchmarks import task_success
+
+    work, results = tmp_path / "work", tmp_path / "results"
+    (work / "data_transfer_cube_50" / "meta").mkdir(parents=True)
+    (work / "data_transfer_cube_50" / "meta" / "info.json").write_text("{}")
+    train_dir = work / "train_transfer_cube_act"
+    for step, saved_at in [(2, 130.0), (4, 160.0)]:
+        _checkpoint(train_dir, step, saved_at)
+    (work / "train_transfer_cube_act_segments.json").write_text(json.dumps([100.0]))
+    results.mkdir()
+    curve = results / "curve_transfer_cube_act_10steps.json"
+    curve.write_text(json.dumps({"points": [{"step": 2, "train_seconds": 30, "success_percent": 10.0, "eval_seconds": 1}]}))
+    stages = []
+    monkeypatch.setattr(task_success, "RESULTS", results)
+    monkeypatch.setattr(task_success, "run_stage", lambda stage, command, log: stages.append((stage, command)) or 5.0)
+    monkeypatch.setattr(task_success, "success_rate", lambda out: 40.0)
+    argv = ["--task", "transfer_cube", "--policy", "act", "--steps", "10", "--save-every", "2", "--curve",
+            "--work", str(work)]
+    task_success.main([*argv, "--evaluate-saved"])
+    assert [stage for stage, _ in stages] == ["eval"]
+    assert any(str(train_dir / "checkpoints" / "000004" / "pretrained_model") in arg for arg in stages[0][1])
+    points = json.loads(curve.read_text())["points"]
+    assert [(p["step"], p["train_seconds"], p["success_percent"]) for p in points] == [(2, 30, 10.0), (4, 60, 40.0)]
+    assert sorted(p.name for p in results.iterdir()) == [curve.name]
+    assert "evaluated the saved checkpoints" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="has no saved checkpoint to evaluate yet"):
+        task_success.main([*argv, "--evaluate-saved", "--work", str(tmp_path / "empty")])
+    assert len(stages) == 1  # refused before recording any data
+
+
 def test_task_success_refuses_bridge_steps_without_a_bridge(capsys):
     from benchmarks import task_success
 
@@ -184,6 +218,8 @@ def test_task_success_refuses_bridge_steps_without_a_bridge(capsys):
     (["--steps", "10", "--save-every", "20"], "at most --steps"),
     (["--curve"], "--curve evaluates the checkpoints that --save-every N writes"),
     (["--ablation", "no_bridge"], "for --policy chronos only"),
+    (["--evaluate-saved"], "--evaluate-saved evaluates a --curve run's saved checkpoints"),
+    (["--save-every", "5", "--curve", "--evaluate-saved", "--resume"], "without --resume or --extend"),
 ])
 def test_task_success_refuses_contradictory_schedules(argv, message, capsys):
     from benchmarks import task_success
