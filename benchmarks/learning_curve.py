@@ -29,6 +29,13 @@ def load_curves(task: str, results: Path = RESULTS) -> list[dict]:
     return curves
 
 
+def curve_label(curve: dict) -> str:
+    """The policy, its batch and schedule, and how far a run still training (or interrupted) has been evaluated."""
+    last = curve["points"][-1]["step"]
+    partial = "" if last >= curve["train_steps"] else f", evaluated to step {last}"
+    return f"{curve['policy']} ({curve['batch_size']} per step, {curve['train_steps']}-step schedule{partial})"
+
+
 def plot(curves: list[dict], out: Path) -> None:
     if not curves:
         raise SystemExit("No curve files to plot: run task_success with --save-every N --curve first.")
@@ -40,7 +47,7 @@ def plot(curves: list[dict], out: Path) -> None:
         bounds = [wilson_interval(round(s * n / 100), n) for s in success]
         error = [[s - 100 * low for s, (low, _) in zip(success, bounds)],
                  [100 * high - s for s, (_, high) in zip(success, bounds)]]
-        label = f"{curve['policy']} ({curve['batch_size']} per step, {curve['train_steps']}-step schedule)"
+        label = curve_label(curve)
         by_steps.errorbar([p["step"] for p in points], success, yerr=error, marker="o", capsize=3, label=label)
         hours = [None if p["train_seconds"] is None else p["train_seconds"] / 3600 for p in points]
         by_time.errorbar(hours, success, yerr=error, marker="o", capsize=3, label=label)

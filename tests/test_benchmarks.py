@@ -300,6 +300,9 @@ def test_learning_curve_plots_every_policy_of_the_task(tmp_path):
         (tmp_path / f"curve_transfer_cube_{policy}_4steps.json").write_text(json.dumps(curve))
     curves = learning_curve.load_curves("transfer_cube", tmp_path)
     assert [c["policy"] for c in curves] == ["act", "chronos"] and [p["step"] for p in curves[0]["points"]] == [2, 4]
+    assert learning_curve.curve_label(curves[1]) == "chronos (2 episodes per step, 4-step schedule)"
+    curves[0]["train_steps"] = 10  # a run interrupted after step 4 of 10
+    assert learning_curve.curve_label(curves[0]) == "act (8 frames per step, 10-step schedule, evaluated to step 4)"
     out = tmp_path / "curve.png"
     learning_curve.main(["--task", "transfer_cube", "--results", str(tmp_path), "--out", str(out)])
     assert out.read_bytes().startswith(b"\x89PNG")
