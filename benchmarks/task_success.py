@@ -37,7 +37,7 @@ figure of each row beside ours (its setup and budget, not ours: for the ordering
 
 --save-every N writes a checkpoint every N steps; --curve evaluates each one as well (a learning curve: success
 against optimizer steps and training wall time, benchmarks/results/curve_<task>_<policy>_<steps>steps.json, each
-point written as it comes). --resume continues an interrupted run (a run longer than one sitting) at its own --steps
+point written as it comes). --resume continues an interrupted run (a long run split over several calls) at its own --steps
 with lerobot-train's own --resume from its last checkpoint: same data order, weights, optimizer moments and one
 learning-rate schedule; then the evaluations that are missing. --curve --evaluate-saved evaluates the checkpoints
 the run has saved so far without training (beside the training run, or after it was interrupted), and the run's
