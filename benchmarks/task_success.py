@@ -205,8 +205,6 @@ def run(args: argparse.Namespace) -> dict:
     if args.eval_bridge_steps is not None:
         if trained_steps(train_dir) != steps:
             raise SystemExit(f"--eval-bridge-steps evaluates the finished {steps}-step run in {train_dir}; train it first.")
-    elif args.evaluate_saved:  # no training: the checkpoints saved so far
-        pass
     elif resume:  # the interrupted run goes on at its own --steps: one learning-rate schedule
         started_with = json.loads((last_checkpoint(train_dir) / "pretrained_model" / "train_config.json").read_text())["steps"]
         if not clock.path.exists():
@@ -226,7 +224,7 @@ def run(args: argparse.Namespace) -> dict:
             raise SystemExit(f"--extend adds the earlier training time from {earlier}, which does not exist.")
         earlier_seconds = json.loads(earlier.read_text())["seconds"]["train"]
         earlier_seconds += run_stage("train", resume_command(train_dir, steps), train_log)
-    else:
+    elif not args.evaluate_saved:  # a new run (--evaluate-saved trains nothing)
         for d in [train_dir, eval_dir]:
             if d.exists():
                 raise SystemExit(f"{d} exists from an earlier run; remove it to run this pair again, or --resume it.")
@@ -285,6 +283,7 @@ def run(args: argparse.Namespace) -> dict:
                                                   "machine": machine()}, indent=2) + "\n")
     final = next((p for p in points if p["step"] == steps), None)
     if final is None and args.evaluate_saved:  # the run has not reached its last step: its curve so far
+        print(f"evaluated the saved checkpoints: {curve_file}")
         return None
     final = final or evaluate(steps)
     return {
@@ -446,8 +445,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.eval_bridge_steps is not None and ALOHA_ABLATIONS.get(args.ablation, {}).get("use_bridge", True) is False:
         parser.error(f"--eval-bridge-steps needs the bridge, which the ablation {args.ablation} has not")
     result = run(args)
-    if result is None:
-        print(f"evaluated the saved checkpoints: {RESULTS / f'curve_{args.task}_{run_name(args)}_{args.steps}steps.json'}")
+    if result is None:  # --evaluate-saved before the run's last step: no row yet
         return
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.task}_{result['policy']}_{args.steps}steps.json").write_text(json.dumps(result, indent=2) + "\n")
