@@ -183,7 +183,7 @@ def run(args: argparse.Namespace) -> dict:
                                 stock_render=bool(cameras))
         record_seconds = run_stage("record", record, work / f"record_{task}{suffix}.log")
     flags, batch_size = POLICIES[policy]
-    if cameras:  # random frozen backbones for both policies: nothing pretrained can be downloaded here
+    if cameras:  # random backbones for both (Chronos freezes its, ACT trains its): nothing pretrained can be downloaded here
         flags = {**flags, "pretrained_backbone_weights": "null"}
     if cameras and policy == "chronos":  # Chronos trains on the frozen-feature cache of the recording
         cache = work / f"cache_{task}_{episodes}{suffix}"
