@@ -20,6 +20,9 @@ trained on the frozen-feature cache of that recording (lerobot-chronos-cache-fea
 reported), ACT on the video itself, both backbones randomly initialised (offline: nothing pretrained), and both
 evaluated from pixels on LeRobot's stock gym-aloha env (--env.type=aloha). Rows are named <policy>-top.
 
+--head-loss-steps M trains Chronos with the action head's losses taken at M random valid steps per episode instead
+of every step (ChronosConfig.head_loss_steps; rows chronos-h<M>), the SSM still over the whole episode.
+
 --markovian trains Chronos's ablation without history (ChronosConfig.markovian, eq. markov_policy): the same
 network, data and budget with the SSM reset at every step, a Markovian baseline that executes like Chronos.
 
@@ -156,9 +159,11 @@ class TrainingClock:
 
 
 def run_name(args: argparse.Namespace) -> str:
-    """The pair's name in file names and the table: the policy, ``-k<K>`` for another IMLE K, ``-markovian``,
+    """The pair's name in file names and the table: the policy, ``-k<K>`` for another IMLE K, ``-h<M>`` for head
+    losses at M steps per episode, ``-markovian``,
     ``-<ablation>``, ``-<camera>`` from pixels, ``-seed<S>`` for another training seed."""
     return (args.policy + ("" if args.imle_samples is None else f"-k{args.imle_samples}")
+            + ("" if args.head_loss_steps is None else f"-h{args.head_loss_steps}")
             + ("-markovian" if args.markovian else "") + (f"-{args.ablation}" if args.ablation else "")
             + "".join(f"-{c}" for c in args.cameras) + (f"-seed{args.seed}" if args.seed else ""))
 
@@ -194,6 +199,8 @@ def run(args: argparse.Namespace) -> dict:
         flags = {**flags, "max_episode_length": episode_length(task)}
         if args.imle_samples is not None:
             flags["imle_samples"] = args.imle_samples
+        if args.head_loss_steps is not None:
+            flags["head_loss_steps"] = args.head_loss_steps
         if args.markovian:
             flags["markovian"] = True
         flags.update(ALOHA_ABLATIONS.get(args.ablation, {}))
@@ -399,6 +406,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--evaluate-saved", action="store_true",
                         help="with --curve: evaluate the checkpoints saved so far without training (beside the run, or after it stopped)")
     parser.add_argument("--imle-samples", type=int, help="Chronos only: IMLE candidates K (default: ChronosConfig.imle_samples)")
+    parser.add_argument("--head-loss-steps", type=int,
+                        help="Chronos only: the head's losses at M random valid steps per episode (ChronosConfig.head_loss_steps)")
     parser.add_argument("--markovian", action="store_true", help="Chronos only: the ablation without history")
     parser.add_argument("--ablation", choices=sorted(ALOHA_ABLATIONS),
                         help="Chronos only: a row of the paper's action-head ablation (lerobot_chronos.presets.ALOHA_ABLATIONS)")
@@ -425,6 +434,8 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--task and --policy are required (or --table)")
     if args.imle_samples is not None and (args.policy != "chronos" or args.imle_samples < 1):
         parser.error("--imle-samples is a positive number of IMLE candidates, for --policy chronos only")
+    if args.head_loss_steps is not None and (args.policy != "chronos" or args.head_loss_steps < 1):
+        parser.error("--head-loss-steps is a positive number of steps per episode, for --policy chronos only")
     if args.markovian and args.policy != "chronos":
         parser.error("--markovian is Chronos's ablation without history, for --policy chronos only")
     if args.cameras and (args.task not in STOCK_ALOHA_TASKS or args.policy not in ("chronos", "act")):

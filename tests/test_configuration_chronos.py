@@ -53,6 +53,9 @@ def test_paper_defaults():
         ({"use_bridge": False, "bridge_noise_schedule": "first_order"}, "bridge_noise_schedule='first_order' does nothing"),
         ({"use_bridge": False, "bridge_time_grid": "left"}, "bridge_time_grid='left' does nothing with use_bridge=false"),
         ({"denoising_steps": 0}, "`denoising_steps` must be a positive integer, got 0"),
+        ({"head_loss_steps": 0}, "`head_loss_steps` is the number of valid steps .* got 0"),
+        ({"head_loss_steps": -8}, "`head_loss_steps` .* a positive integer, or null for every step; got -8"),
+        ({"head_loss_steps": 0.125}, "`head_loss_steps` .* got 0.125"),
         (
             {"action_generator": "diffusion", "use_bridge": False, "denoising_steps": 200},
             "`denoising_steps` \\(200\\) cannot exceed `diffusion_train_timesteps` \\(100\\)",

@@ -5,7 +5,6 @@ import sys
 
 import pytest
 import torch
-import torch.nn.functional as F
 
 from lerobot_chronos.denoising import ChunkDenoiser, DiffusionHead, FlowMatchingHead
 
@@ -42,7 +41,8 @@ def test_diffusion_loss_is_the_clean_chunk_error_of_ddpm_forward_process():
     k = (u * 100).floor().long()  # uniform over the 100 training timesteps
     abar = head.scheduler.alphas_cumprod[k].view(B, 1, 1)
     noisy = abar.sqrt() * target + (1 - abar).sqrt() * noise
-    torch.testing.assert_close(loss, F.mse_loss(head.denoiser(noisy, k / 100, cond), target))
+    expected = (head.denoiser(noisy, k / 100, cond) - target).square().mean(dim=(1, 2))  # (B,) one loss per chunk
+    torch.testing.assert_close(loss, expected)
 
 
 def test_flow_matching_loss_is_the_velocity_error_of_the_straight_path():
@@ -52,7 +52,8 @@ def test_flow_matching_loss_is_the_velocity_error_of_the_straight_path():
     noise, sigma = torch.randn_like(target), torch.rand(B)
     loss = head.loss(target, cond, noise, sigma)
     noisy = sigma.view(B, 1, 1) * noise + (1 - sigma.view(B, 1, 1)) * target
-    torch.testing.assert_close(loss, F.mse_loss(head.denoiser(noisy, sigma, cond), noise - target))
+    expected = (head.denoiser(noisy, sigma, cond) - (noise - target)).square().mean(dim=(1, 2))  # (B,) one loss per chunk
+    torch.testing.assert_close(loss, expected)
 
 
 @pytest.mark.parametrize("n_steps", [1, 3, 10])

@@ -1,6 +1,7 @@
 """Chronos through LeRobot's own entry points: plugin discovery, lerobot-train, loading a checkpoint with
 LeRobot's factories, and push_to_hub (offline, capturing what would be uploaded)."""
 
+import json
 import re
 from pathlib import Path
 
@@ -68,6 +69,21 @@ def test_a_run_resumed_from_a_checkpoint_ends_bit_identical_to_the_uninterrupted
     key = "model.condition.proj.weight"
     weights = [load_file(checkpoints / step / "pretrained_model" / "model.safetensors")[key] for step in ("000020", "000060")]
     assert not torch.equal(*weights)  # the resumed stretch did train
+
+
+def test_a_run_with_sampled_head_losses_resumes_bit_identical(reach_dataset_root, tmp_path):
+    """--policy.head_loss_steps=5 (episodes of 9-20 steps): the subsets come from the keyed draws, so a run resumed
+    from its step-10 checkpoint to the same --steps=30 ends with the uninterrupted run's weights, to the bit."""
+    flags = ["--policy.head_loss_steps=5", "--steps=30", "--batch_size=4", "--save_freq=10"]
+    run_command([LEROBOT_TRAIN, *lerobot_train_flags(reach_dataset_root, tmp_path / "run"), *flags])
+    checkpoints = tmp_path / "run" / "checkpoints"
+    config = checkpoints / "000010" / "pretrained_model" / "train_config.json"
+    resumed = tmp_path / "resumed"
+    run_command([LEROBOT_TRAIN, "--resume=true", f"--config_path={config}", "--steps=30", f"--output_dir={resumed}"])
+    name = "pretrained_model/model.safetensors"
+    uninterrupted, again = load_file(checkpoints / "000030" / name), load_file(resumed / "checkpoints" / "000030" / name)
+    assert uninterrupted.keys() == again.keys() and all(torch.equal(v, again[k]) for k, v in uninterrupted.items())
+    assert json.loads((checkpoints / "000030" / "pretrained_model" / "config.json").read_text())["head_loss_steps"] == 5
 
 
 def _rollout(policy, preprocessor, postprocessor, steps: int = 5) -> torch.Tensor:

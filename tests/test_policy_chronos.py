@@ -7,6 +7,7 @@ import torch
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
 from lerobot_chronos.modeling_chronos import ChronosPolicy, action_chunks, episodes_from_windows
+from lerobot_chronos.training_noise import TrainingDraws
 from tests.helpers import config_for, episode_dataset, first_frames_batch
 
 
@@ -65,6 +66,72 @@ def test_gradient_from_the_last_step_reaches_the_first_token(policy_and_dataset)
     (y[0, last] * torch.randn_like(y[0, last])).sum().backward()  # not .sum(): LayerNorm outputs sum to a constant
     assert x.grad[0, 0].abs().sum() > 0  # eq. full_temporal_gradient: credit reaches t = 1
     assert x.grad[0, last + 1 :].abs().sum() == 0  # and nothing flows from the future
+
+
+def _episodes(policy, dataset, episodes):
+    """Observations, expert chunks, valid mask and the frame indices of whole episodes, as ``forward`` makes them."""
+    batch = first_frames_batch(dataset, episodes)
+    obs, actions, valid = episodes_from_windows(batch, list(policy.config.input_features), policy.config.max_episode_length)
+    return obs, action_chunks(actions, valid, policy.config.chunk_size), valid, batch["index"]
+
+
+def test_the_head_loss_of_every_subset_averages_to_the_every_step_loss(reach_dataset_root):
+    """Closed form of the estimator (ChronosConfig.head_loss_steps): with a deterministic head (regression, no
+    bridge) and one step taken per episode, the weighted loss averaged over all L_1 * L_2 subsets equals the
+    every-step loss, for episodes of unequal length (9 and 12 steps: an unweighted mean would miss by 2%)."""
+    cfg = config_for(reach_dataset_root, action_generator="regression", use_bridge=False)
+    policy, dataset = ChronosPolicy(cfg), episode_dataset(reach_dataset_root, cfg)
+    obs, chunks, valid, index = _episodes(policy, dataset, [3, 0])
+    lengths = valid.sum(dim=1)
+    every = policy.training_noise.draw(index, lengths, cfg.imle_samples, cfg.chunk_size, 3)
+    n, (l1, l2) = int(lengths.sum()), lengths.tolist()
+    with torch.no_grad():
+        full, _ = policy.model.loss(obs, chunks, valid, every)
+        subset_losses = []
+        for t1 in range(l1):
+            for t2 in range(l1, l1 + l2):
+                steps = torch.tensor([t1, t2])
+                draws = TrainingDraws(every.latents[steps], every.times[steps], every.bridge_noise[steps], steps,
+                                      torch.tensor([l1 / n, l2 / n]))
+                subset_losses.append(policy.model.loss(obs, chunks, valid, draws)[0])
+    torch.testing.assert_close(torch.stack(subset_losses).mean(), full, rtol=1e-5, atol=1e-7)
+    assert subset_losses[0] != full  # one subset alone is not the every-step loss
+
+
+def test_the_sampled_loss_of_the_full_model_has_the_every_step_loss_as_its_mean(reach_dataset_root):
+    """IMLE prior + bridge, m = 2 of 9 and 12 steps: over 300 training draws each, the mean sampled loss lies within
+    4 standard errors of the mean every-step loss (both random: latents, s and eps; the sampled one also its steps)."""
+    cfg = config_for(reach_dataset_root)
+    policy, dataset = ChronosPolicy(cfg), episode_dataset(reach_dataset_root, cfg)
+    obs, chunks, valid, index = _episodes(policy, dataset, [3, 0])
+    lengths = valid.sum(dim=1)
+    losses = {None: [], 2: []}
+    with torch.no_grad():
+        for step in range(300):
+            policy.training_noise.step.fill_(step)
+            for m in losses:
+                draws = policy.training_noise.draw(index, lengths, cfg.imle_samples, cfg.chunk_size, 3, head_loss_steps=m)
+                losses[m].append(policy.model.loss(obs, chunks, valid, draws)[0])
+    every, sampled = torch.stack(losses[None]), torch.stack(losses[2])
+    standard_error = (every.var() / len(every) + sampled.var() / len(sampled)).sqrt()
+    assert sampled.var() > every.var()  # the estimate is noisier: it does sample
+    assert (sampled.mean() - every.mean()).abs() < 4 * standard_error, (sampled.mean(), every.mean(), standard_error)
+
+
+def test_a_sampled_late_step_sends_gradient_to_the_first_token_and_none_to_later_ones(policy_and_dataset):
+    """Only step 15 of a 20-step episode takes the head's losses: its gradient reaches the observation at t = 0
+    through the SSM (eq. full_temporal_gradient), and the steps after 15, valid but not taken, get none."""
+    policy, dataset = policy_and_dataset
+    obs, chunks, valid, index = _episodes(policy, dataset, [2])
+    cfg = policy.config
+    every = policy.training_noise.draw(index, valid.sum(dim=1), cfg.imle_samples, cfg.chunk_size, 3)
+    steps = torch.tensor([15])
+    draws = TrainingDraws(every.latents[steps], every.times[steps], every.bridge_noise[steps], steps, torch.ones(1))
+    obs = {k: v.clone().requires_grad_(True) for k, v in obs.items()}
+    policy.model.loss(obs, chunks, valid, draws)[0].backward()
+    grad = obs[OBS_STATE].grad[0]  # (T, state_dim)
+    assert int(valid.sum()) == 20 and grad[0].abs().sum() > 0 and grad[15].abs().sum() > 0
+    assert grad[16:].abs().sum() == 0
 
 
 def test_padded_steps_change_no_gradient(policy_and_dataset):

@@ -18,8 +18,8 @@ def test_a_samples_draws_do_not_depend_on_the_rest_of_the_batch():
     first = noise.draw(torch.tensor([5]), torch.tensor([3]), **SHAPE)
     second = noise.draw(torch.tensor([9]), torch.tensor([4]), **SHAPE)
     assert both.latents.shape == (7, 2, 4, 3) and both.times.shape == (7,) and both.bridge_noise.shape == (7, 4, 3)
-    for together, alone_first, alone_second in zip(both, first, second, strict=True):
-        assert torch.equal(together, torch.cat([alone_first, alone_second]))
+    for field in ("latents", "times", "bridge_noise"):  # steps and weights index and weigh within the batch
+        assert torch.equal(getattr(both, field), torch.cat([getattr(first, field), getattr(second, field)]))
 
 
 def test_draws_follow_seed_step_and_sample_and_not_the_global_rng():
@@ -44,6 +44,42 @@ def test_draws_are_standard_normal_and_uniform():
         assert abs(normal.mean().item()) < 0.03 and abs(normal.std().item() - 1) < 0.03
     assert 0 <= draws.times.min() and draws.times.max() < 1
     assert abs(draws.times.mean().item() - 0.5) < 0.03 and abs(draws.times.std().item() - 12**-0.5) < 0.03
+
+
+def test_a_head_loss_subset_takes_m_distinct_steps_per_episode_weighted_to_the_every_step_mean():
+    """head_loss_steps = m: m distinct steps of each longer episode, every step of an episode of at most m steps,
+    weights L_b / (m_b n) summing to 1; the subset is keyed like the other draws."""
+    noise = TrainingNoise()
+    lengths = torch.tensor([10, 3, 7])
+    draws = noise.draw(torch.tensor([0, 10, 13]), lengths, head_loss_steps=4, **SHAPE)
+    steps = draws.steps.tolist()
+    assert len(steps) == 4 + 3 + 4 and draws.latents.shape == (11, 2, 4, 3) and draws.times.shape == (11,)
+    first, second, third = steps[:4], steps[4:7], steps[7:]
+    assert first == sorted(set(first)) and all(0 <= t < 10 for t in first)
+    assert second == [10, 11, 12]  # the 3-step episode takes all its steps
+    assert third == sorted(set(third)) and all(13 <= t < 20 for t in third)
+    expected = [10 / (4 * 20)] * 4 + [1 / 20] * 3 + [7 / (4 * 20)] * 4
+    torch.testing.assert_close(draws.weights, torch.tensor(expected))
+    assert torch.equal(noise.draw(torch.tensor([0, 10, 13]), lengths, head_loss_steps=4, **SHAPE).steps, draws.steps)
+    noise.advance()
+    assert not torch.equal(noise.draw(torch.tensor([0, 10, 13]), lengths, head_loss_steps=4, **SHAPE).steps, draws.steps)
+
+
+def test_a_subset_as_large_as_the_episode_draws_what_every_step_draws():
+    noise = TrainingNoise()
+    every = noise.draw(torch.tensor([5, 9]), torch.tensor([3, 4]), **SHAPE)
+    for m in (4, 100):
+        for taken, full in zip(noise.draw(torch.tensor([5, 9]), torch.tensor([3, 4]), head_loss_steps=m, **SHAPE), every):
+            assert torch.equal(taken, full)
+    assert every.steps.tolist() == list(range(7)) and torch.allclose(every.weights, torch.full((7,), 1 / 7))
+
+
+def test_head_loss_subsets_are_uniform_over_the_valid_steps():
+    """2000 draws of m = 2 of 8 steps: each step is taken with probability 1/4 (binomial standard error 0.0097,
+    tolerance 0.04)."""
+    draws = TrainingNoise().draw(torch.arange(2000), torch.full((2000,), 8), head_loss_steps=2, **SHAPE)
+    frequency = torch.bincount(draws.steps % 8, minlength=8) / 2000
+    assert (frequency - 0.25).abs().max() < 0.04, frequency
 
 
 @pytest.fixture()

@@ -97,6 +97,13 @@ class ChronosConfig(PreTrainedConfig):
         diffusion_train_timesteps: K_train, the discrete timesteps of the diffusion head's forward process
             (LeRobot's ``num_train_timesteps``).
         acc_loss_weight, bc_loss_weight: lambda_acc, lambda_bc of eq. total_loss.
+        head_loss_steps: m, the number of valid steps per episode at which the action head's losses (L_IMLE, L_acc,
+            L_BC, or an ablation head's loss) are taken at each optimizer step; None (the default) takes them at every
+            valid step, the paper's eq. trajectory_loss_sum. The tokenizer and the SSM still run over the whole
+            episode, and each taken step back-propagates through the whole history before it. The m steps are drawn
+            uniformly without replacement from the keyed training draws (training_noise.py), and each taken step
+            of an episode with L valid steps weighs L / m: the loss is an unbiased estimate of the every-step loss at
+            about m / L of the head's cost. An episode with at most m valid steps takes them all.
         latent_alpha, latent_theta: alpha, theta of the AR(2) latent (eq. latent_ar2). The latent z_t feeds the
             IMLE generator, or is the initial noise of the diffusion and flow-matching heads; the regression
             head draws none.
@@ -176,6 +183,7 @@ class ChronosConfig(PreTrainedConfig):
     # Loss.
     acc_loss_weight: float = 0.1
     bc_loss_weight: float = 1.0
+    head_loss_steps: int | None = None
 
     # Temporally correlated latent at inference.
     latent_alpha: float = 0.9
@@ -260,6 +268,11 @@ class ChronosConfig(PreTrainedConfig):
         if self.acc_loss_weight < 0 or self.bc_loss_weight < 0:
             raise ValueError(
                 f"Loss weights must be non-negative, got acc={self.acc_loss_weight}, bc={self.bc_loss_weight}."
+            )
+        if self.head_loss_steps is not None and (not isinstance(self.head_loss_steps, int) or self.head_loss_steps < 1):
+            raise ValueError(
+                f"`head_loss_steps` is the number of valid steps per episode whose head losses are taken, a positive "
+                f"integer, or null for every step; got {self.head_loss_steps!r}."
             )
         self._check_action_generation()
 

@@ -18,7 +18,6 @@ Glossary (code name -> meaning):
 """
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
 from lerobot_chronos.bridge import sinusoidal_embedding
@@ -106,12 +105,12 @@ class DiffusionHead(nn.Module):
         return self.scheduler.config.num_train_timesteps
 
     def loss(self, target: Tensor, cond: Tensor, noise: Tensor, u: Tensor) -> Tensor:
-        """E_{k, eps} || x_theta(sqrt(abar_k) q* + sqrt(1 - abar_k) eps, k, c) - q* ||^2, averaged over entries.
+        """|| x_theta(sqrt(abar_k) q* + sqrt(1 - abar_k) eps, k, c) - q* ||^2 per chunk (n,), averaged over its entries.
         target (n, H, A), cond (n, cond_dim); the draws: noise eps (n, H, A) ~ N(0, I) and u (n,) ~ U(0, 1), which
         picks the timestep k = floor(u K) (training_noise.py keys both on the step and the sample)."""
         k = (u * self.train_timesteps).long().clamp(max=self.train_timesteps - 1)  # (n,) uniform over 0..K-1
         noisy = self.scheduler.add_noise(target, noise, k)  # (n, H, A)
-        return F.mse_loss(self.denoiser(noisy, k / self.train_timesteps, cond), target)
+        return (self.denoiser(noisy, k / self.train_timesteps, cond) - target).square().mean(dim=(1, 2))  # (n,)
 
     def sample(self, noise: Tensor, cond: Tensor, n_steps: int) -> Tensor:
         """The chunk denoised from ``noise`` (B, H, A) in ``n_steps`` DDIM steps, like LeRobot's
@@ -138,11 +137,11 @@ class FlowMatchingHead(nn.Module):
         self.scheduler = _diffusers().FlowMatchEulerDiscreteScheduler()
 
     def loss(self, target: Tensor, cond: Tensor, noise: Tensor, sigma: Tensor) -> Tensor:
-        """E_{sigma, noise} || v_theta(x_sigma, sigma, c) - (noise - q*) ||^2, averaged over entries.
+        """|| v_theta(x_sigma, sigma, c) - (noise - q*) ||^2 per chunk (n,), averaged over its entries.
         target (n, H, A), cond (n, cond_dim); the draws: noise (n, H, A) ~ N(0, I), sigma (n,) ~ U(0, 1)."""
         s = sigma[:, None, None]  # (n, 1, 1)
         noisy = s * noise + (1.0 - s) * target  # (n, H, A), the scheduler's scale_noise
-        return F.mse_loss(self.denoiser(noisy, sigma, cond), noise - target)
+        return (self.denoiser(noisy, sigma, cond) - (noise - target)).square().mean(dim=(1, 2))  # (n,)
 
     def sample(self, noise: Tensor, cond: Tensor, n_steps: int) -> Tensor:
         """The chunk transported from ``noise`` (B, H, A) at sigma = 1 to sigma = 0 in ``n_steps`` Euler steps."""

@@ -11,8 +11,9 @@ The ablations of the paper's ALOHA table swap the last two lines (``ChronosConfi
 generates the chunk from z_t and c_t (denoising.py).
 
 Training: every sample is one whole episode (see ``episodes_from_windows``); the loss of eq. total_loss is
-taken at every valid step and back-propagated through the whole SSM graph (eq. full_temporal_gradient), with
-random draws keyed on the training step and the sample (training_noise.py).
+taken at every valid step (or, with ``ChronosConfig.head_loss_steps``, estimated from a random subset of them) and
+back-propagated through the whole SSM graph (eq. full_temporal_gradient), with random draws keyed on the training
+step and the sample (training_noise.py).
 Deployment: the policy keeps, per batch row, the SSM caches, the AR(2) latent (eq. latent_ar2) and the
 action queue or temporal ensemble, steps one token per control step and rebuilds all of it in ``reset()``.
 """
@@ -23,7 +24,6 @@ from pathlib import Path
 from typing import NamedTuple
 
 import torch
-import torch.nn.functional as F
 from huggingface_hub import hf_hub_download
 from huggingface_hub.errors import EntryNotFoundError
 from lerobot.policies.act.modeling_act import ACTTemporalEnsembler
@@ -206,11 +206,14 @@ class ChronosModel(nn.Module):
         draws: TrainingDraws,
         image_features: dict[str, Tensor] | None = None,
     ) -> tuple[Tensor, dict]:
-        """Eq. total_loss summed over every valid step of every episode (eq. trajectory_loss_sum), averaged.
+        """Eq. total_loss summed over every valid step of every episode (eq. trajectory_loss_sum), averaged; with
+        ``ChronosConfig.head_loss_steps``, its unbiased estimate from a random subset of the valid steps.
 
         observations: key -> (B, T, ...); chunks: (B, T, H, A) expert chunks q*_t; valid: (B, T);
-        draws: the random draws of the n valid steps (training_noise.py);
+        draws: the steps whose head losses are taken, their weights and their random draws (training_noise.py);
         image_features: camera key -> cached F_t (B, T, M, d_f) for the cameras not in ``observations``.
+        The tokenizer, the SSM and c_t run over every step; the head's losses are taken at ``draws.steps`` only, and
+        each of those steps back-propagates through the whole history before it (eq. full_temporal_gradient).
         The ablations (``ChronosConfig.action_generator``, ``use_bridge``) replace L_IMLE by the regression loss
         d(G(0, c_t), q*_t), drop the bridge's terms, or take the denoising head's loss alone.
         """
@@ -218,38 +221,43 @@ class ChronosModel(nn.Module):
         x = self.tokenizer(observations, image_features)  # (B, T, d)
         y = self.context(x)  # (B, T, d), causal: padded steps after L do not reach valid outputs
         c = self.condition(y, x)  # (B, T, d_c)
-        x_v, c_v, q_star = x[valid], c[valid], chunks[valid]  # (n, d), (n, d_c), (n, H, A)
+        taken = draws.steps
+        x_v, c_v, q_star = x[valid][taken], c[valid][taken], chunks[valid][taken]  # (m, d), (m, d_c), (m, H, A)
+
+        def expected(per_step: Tensor) -> Tensor:
+            """The per-step losses (m,) weighted into the mean over all valid steps (eq. trajectory_loss_sum)."""
+            return (draws.weights.to(per_step.dtype) * per_step).sum()
 
         if cfg.denoises:
             # The bridge's draws serve the denoising head: its noise, and s ~ U(0, 1) as its time.
-            noise, u = draws.bridge_noise.to(c_v.dtype), draws.times.to(c_v.dtype)  # (n, H, A), (n,)
-            loss_denoising = self.denoising_head.loss(q_star, c_v, noise, u)
+            noise, u = draws.bridge_noise.to(c_v.dtype), draws.times.to(c_v.dtype)  # (m, H, A), (m,)
+            loss_denoising = expected(self.denoising_head.loss(q_star, c_v, noise, u))
             return loss_denoising, {"loss_denoising": loss_denoising.item()}
         if cfg.action_generator == "imle":
-            latents = draws.latents.to(c_v.dtype)  # (n, K, H, A)
+            latents = draws.latents.to(c_v.dtype)  # (m, K, H, A)
             candidates = sample_candidates(self.generator, c_v, cfg.imle_samples, noise=latents)  # eq. imle_samples
             _, q0, distance = nearest_candidate(candidates, q_star, metric=cfg.imle_distance)  # eq. imle_nearest
             draw, prior_name = candidates[:, 0], "loss_imle"
         else:  # regression: the one deterministic candidate G(0, c_t), its distance to q*_t as the loss
-            draw, prior_name = self.prior(c_v, None), "loss_regression"  # (n, H, A)
+            draw, prior_name = self.prior(c_v, None), "loss_regression"  # (m, H, A)
             _, q0, distance = nearest_candidate(draw[:, None], q_star, metric=cfg.imle_distance)
-        loss_prior = distance.mean()  # eq. imle_objective_nearest for IMLE
+        loss_prior = expected(distance)  # eq. imle_objective_nearest for IMLE
         if not cfg.use_bridge:
             return loss_prior, {prior_name: loss_prior.item()}
 
         # Bridge from the chosen prior (eq. noisy_bridge, target_acc, acc_loss). q_0 is detached: the bridge
         # refines the prior, it does not train the generator.
         q0 = q0.detach()
-        s, noise = draws.times.to(q0.dtype), draws.bridge_noise.to(q0.dtype)  # (n,), (n, H, A)
+        s, noise = draws.times.to(q0.dtype), draws.bridge_noise.to(q0.dtype)  # (m,), (m, H, A)
         q_s, v_s = noisy_bridge_state(q0, q_star, s, noise, cfg.bridge_sigma_max, cfg.bridge_noise_schedule)
         a_target = target_acceleration(q_s, v_s, s, q0, q_star, cfg.bridge_kp, cfg.bridge_kd)
-        loss_acc = F.mse_loss(self.field(q_s, v_s, s, x_v), a_target)
+        loss_acc = expected((self.field(q_s, v_s, s, x_v) - a_target).square().mean(dim=(1, 2)))
 
         # L_BC of eq. bc_loss on the integrated chunk q_hat. Deviation: the integration starts from the first
         # candidate, an unselected draw of G like the single sample used at deployment, not from the nearest
         # one (which is unknowable at deployment); detached so BC cannot collapse the generator's modes.
         q_hat = self.refine(draw.detach(), x_v)
-        loss_bc = F.l1_loss(q_hat, q_star)
+        loss_bc = expected((q_hat - q_star).abs().mean(dim=(1, 2)))
 
         total = loss_prior + cfg.acc_loss_weight * loss_acc + cfg.bc_loss_weight * loss_bc
         info = {prior_name: loss_prior.item(), "loss_acc": loss_acc.item(), "loss_bc": loss_bc.item()}
@@ -348,7 +356,12 @@ class ChronosPolicy(PreTrainedPolicy):
             )
         cfg = self.config
         draws = self.training_noise.draw(
-            batch[SAMPLE_INDEX].reshape(-1), valid.sum(dim=1), cfg.imle_samples, cfg.chunk_size, actions.shape[-1]
+            batch[SAMPLE_INDEX].reshape(-1),
+            valid.sum(dim=1),
+            cfg.imle_samples,
+            cfg.chunk_size,
+            actions.shape[-1],
+            cfg.head_loss_steps,
         )
         if self.training:
             self.training_noise.advance()
