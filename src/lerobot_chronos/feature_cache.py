@@ -6,7 +6,8 @@ The image backbone is frozen (eq. image_features), so its output F_t for a recor
 
     <output>/                     the dataset without its cameras (LeRobot's ``dataset_tools.remove_feature``)
     <output>/image_features/
-        manifest.json             backbone, weights, image size, feature shape, cameras, episode lengths
+        manifest.json             backbone, weights, image size, seed, feature shape, cameras, episode lengths,
+                                  and the source dataset with its fingerprint (``source_fingerprint``)
         backbone.safetensors      the frozen backbone's weights (so a random initialisation is reproduced exactly)
         <camera key>.safetensors  ``features``: (total_frames, M, d_f) float16; row i is the frame whose index is i
 
@@ -15,32 +16,44 @@ the manifest through the dataset's metadata, checks it against its config, decla
 VISUAL inputs (so the checkpoint deploys on raw camera images, the env's pixels), loads the backbone from
 ``backbone.safetensors`` and reads each episode's rows of features in ``forward``.
 
+Every file is checked when the policy opens the cache, before any training step: the manifest's fields and types,
+each safetensors file's header (readable, not truncated, the dtype and shape the manifest implies), the backbone's
+tensors and the features' statistics. A damaged file is refused with a ValueError naming it, what is wrong and the
+command that rebuilds the cache (``rebuild_command``).
+
 Deviation from LeRobot's usual place for a derived per-frame feature (a parquet column added with
 ``dataset_tools.add_features``): LeRobot returns such columns through Python lists, which for a whole-episode
 window of (M, d_f) arrays takes tens of seconds per sample; a safetensors file is read as one slice per episode.
 """
 
 import argparse
+import hashlib
 import json
+import reprlib
+import shlex
 import sys
+import types
 from dataclasses import asdict, dataclass
 from importlib.metadata import version
 from pathlib import Path
+from typing import get_args, get_origin, get_type_hints
 
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
-from safetensors import safe_open
+from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 from torch import Tensor
 from tqdm import tqdm
 
 from lerobot_chronos.staging import staged_directory
-from lerobot_chronos.tokens import BACKBONE_FEATURE_DIMS, FrozenImageEncoder
+from lerobot_chronos.tokens import BACKBONE_FEATURE_DIMS, FrozenImageEncoder, backbone_feature_shape
 
 CACHE_DIR = "image_features"
 MANIFEST_FILE = "manifest.json"
 BACKBONE_FILE = "backbone.safetensors"
 CACHE_COMMAND = "lerobot-chronos-cache-features"
+FEATURES_TENSOR = "features"  # the one tensor of a camera's file
+FEATURES_DTYPE = "F16"  # safetensors' name of torch.float16
 FEATURE_STD_FLOOR = 1e-2  # eq. feature_standardisation; typical frame-to-frame deviations are 0.1-1 (random ResNet18)
 STATISTICS_ROWS = 1024  # cached frames per read when computing the statistics
 
@@ -52,9 +65,12 @@ class CacheManifest:
     backbone: str
     pretrained_backbone_weights: str | None
     backbone_image_size: tuple[int, int]
+    seed: int  # of a random backbone initialisation
     feature_shape: tuple[int, int]  # (M, d_f)
     cameras: dict[str, tuple[int, int, int]]  # camera key -> (C, H, W) of the recorded images
     source_repo_id: str
+    source_root: str
+    source_fingerprint: str  # source_fingerprint() of the dataset the cache was computed from
     total_frames: int
     episode_starts: list[int]  # global index of each episode's first frame
     episode_lengths: list[int]
@@ -62,28 +78,74 @@ class CacheManifest:
 
     @classmethod
     def read(cls, path: Path) -> "CacheManifest":
-        raw = json.loads(path.read_text())
+        """Parse a manifest, refusing one that is missing, does not parse, lacks or adds a field, holds a value of the
+        wrong type, or a feature shape its backbone does not compute."""
+        if not path.is_file():
+            raise _damaged(path, "is missing")
+        try:
+            raw = json.loads(path.read_bytes())
+        except (UnicodeDecodeError, json.JSONDecodeError) as error:
+            raise _damaged(path, f"does not parse as JSON ({error})") from error
+        if not isinstance(raw, dict):
+            raise _damaged(path, f"holds a JSON {type(raw).__name__}, not an object")
+        hints = get_type_hints(cls)
+        written_by = f"lerobot_policy_chronos {raw.get('package_version', '(unknown)')}"
+        missing, unknown = [k for k in hints if k not in raw], sorted(set(raw) - set(hints))
+        if missing or unknown:
+            raise _damaged(
+                path, f"does not have the fields of this version's manifest (missing: {missing}, unknown: {unknown}): "
+                f"it was written by {written_by} in another format, or edited",
+            )
+        wrong = [f"{k}={reprlib.repr(raw[k])} (expected {_type_name(hint)})" for k, hint in hints.items()
+                 if not _conforms(raw[k], hint)]
+        if wrong:
+            raise _damaged(path, f"has values of the wrong type: {', '.join(wrong)}")
         raw["backbone_image_size"] = tuple(raw["backbone_image_size"])
         raw["feature_shape"] = tuple(raw["feature_shape"])
         raw["cameras"] = {k: tuple(v) for k, v in raw["cameras"].items()}
-        return cls(**raw)
+        manifest = cls(**raw)
+        if manifest.backbone not in BACKBONE_FEATURE_DIMS:
+            known = sorted(BACKBONE_FEATURE_DIMS)
+            raise _damaged(path, f"names the backbone {manifest.backbone!r}; this version knows {known}")
+        computed = backbone_feature_shape(manifest.backbone, manifest.backbone_image_size)
+        if manifest.feature_shape != computed:
+            raise _damaged(
+                path, f"gives feature_shape {list(manifest.feature_shape)}, but {manifest.backbone} at image size "
+                f"{list(manifest.backbone_image_size)} computes (M, d_f) = {list(computed)}",
+            )
+        return manifest
 
     def write(self, path: Path) -> None:
         path.write_text(json.dumps(asdict(self), indent=2) + "\n")
 
 
 class FeatureCache:
-    """Read side of a cache, used by ``ChronosPolicy`` during training."""
+    """Read side of a cache, used by ``ChronosPolicy`` during training.
+
+    Opening it reads the manifest and checks the header of every file against it; ``load_backbone`` and
+    ``feature_statistics`` check the values they read. Each refusal is a ValueError naming the file, what is wrong
+    and ``rebuild_command``.
+    """
 
     def __init__(self, root: Path):
         self.root = Path(root)
-        self.manifest = CacheManifest.read(self.root / CACHE_DIR / MANIFEST_FILE)
+        self.manifest = m = CacheManifest.read(self.root / CACHE_DIR / MANIFEST_FILE)
+        self._tensor_headers(self.root / CACHE_DIR / BACKBONE_FILE)  # its tensors are checked by load_backbone
+        expected = {FEATURES_TENSOR: (FEATURES_DTYPE, (m.total_frames, *m.feature_shape))}
+        for key in m.cameras:
+            path = self._camera_file(key)
+            found = self._tensor_headers(path)
+            if found != expected:
+                raise self._damaged(
+                    path, f"holds {found} (name: (dtype, shape)); expected {expected}: one float16 (M, d_f) row of "
+                    f"F_t for each of the manifest's {m.total_frames} frames",
+                )
 
     @classmethod
     def find(cls, dataset_meta) -> "FeatureCache | None":
-        """The cache of a dataset (LeRobotDatasetMetadata), or None if the dataset has none."""
+        """The cache of a dataset (LeRobotDatasetMetadata), or None if the dataset has no ``image_features/``."""
         root = getattr(dataset_meta, "root", None)
-        if root is None or not (Path(root) / CACHE_DIR / MANIFEST_FILE).is_file():
+        if root is None or not (Path(root) / CACHE_DIR).is_dir():
             return None
         return cls(root)
 
@@ -112,7 +174,8 @@ class FeatureCache:
             raise ValueError(
                 f"The feature cache in {self.root} was built for {m.total_frames} frames in {len(m.episode_lengths)} "
                 f"episodes of {m.source_repo_id}, but the dataset there has {dataset_meta.total_frames} frames in "
-                f"{len(lengths)} episodes. Rebuild the cache from the dataset as it is now with {CACHE_COMMAND}."
+                f"{len(lengths)} episodes. Rebuild the cache from the dataset as it is now: "
+                f"{rebuild_command(self.root, m)}"
             )
         for key, shape in m.cameras.items():
             declared = config.input_features.get(key)
@@ -122,15 +185,41 @@ class FeatureCache:
                 )
 
     def load_backbone(self, encoder: FrozenImageEncoder) -> None:
-        """Give the policy's frozen backbone the exact weights that computed the cache."""
-        encoder.trunk.load_state_dict(load_file(self.root / CACHE_DIR / BACKBONE_FILE), strict=True)
+        """Give the policy's frozen backbone the exact weights that computed the cache, refusing a file whose
+        tensors are not the trunk's (names, dtypes, shapes) or are not finite."""
+        path = self.root / CACHE_DIR / BACKBONE_FILE
+        state = load_file(path)
+        expected = {k: (v.dtype, tuple(v.shape)) for k, v in encoder.trunk.state_dict().items()}
+        found = {k: (v.dtype, tuple(v.shape)) for k, v in state.items()}
+        if found != expected:
+            missing, unexpected = sorted(set(expected) - set(found)), sorted(set(found) - set(expected))
+            wrong = [(k, found[k], expected[k]) for k in sorted(set(found) & set(expected)) if found[k] != expected[k]]
+            raise self._damaged(
+                path, f"does not hold the {self.manifest.backbone} trunk's tensors: missing={missing[:10]} "
+                f"unexpected={unexpected[:10]} wrong (name, found, expected dtype and shape)={wrong[:10]}",
+            )
+        not_finite = [k for k, v in state.items() if v.is_floating_point() and not bool(v.isfinite().all())]
+        if not_finite:
+            raise self._damaged(path, f"holds NaN or inf values in {not_finite[:10]}")
+        encoder.trunk.load_state_dict(state, strict=True)
 
     def feature_statistics(self, key: str) -> tuple[Tensor, Tensor]:
         """Mean and standard deviation (M, d_f) of F_t over every cached frame of camera ``key``
-        (eq. feature_standardisation)."""
-        with safe_open(self.root / CACHE_DIR / f"{key}.safetensors", framework="pt") as f:
-            rows = f.get_slice("features")
-            return feature_statistics(rows[i : i + STATISTICS_ROWS] for i in range(0, self.manifest.total_frames, STATISTICS_ROWS))
+        (eq. feature_standardisation), refused unless finite."""
+        path = self._camera_file(key)
+        with safe_open(path, framework="pt") as f:
+            rows = f.get_slice(FEATURES_TENSOR)
+            total = self.manifest.total_frames
+            mean, std = feature_statistics(rows[i : i + STATISTICS_ROWS] for i in range(0, total, STATISTICS_ROWS))
+        not_finite = ~(mean.isfinite() & std.isfinite())  # (M, d_f)
+        if bool(not_finite.any()):
+            first = tuple(not_finite.nonzero()[0].tolist())
+            raise self._damaged(
+                path, f"holds NaN or inf features: their mean or deviation over the {total} frames is not finite at "
+                f"{int(not_finite.sum())} of {not_finite.numel()} (location, channel) entries, the first {first}: "
+                f"mean {float(mean[first])}, deviation {float(std[first])}",
+            )
+        return mean, std
 
     def episode_features(self, episode_index: Tensor, horizon: int) -> dict[str, Tensor]:
         """F_t of every step of B whole episodes: camera key -> (B, horizon, M, d_f) float16, from t = 0, zeros past
@@ -139,13 +228,92 @@ class FeatureCache:
         out = {}
         for key in m.cameras:
             features = torch.zeros(len(episode_index), horizon, *m.feature_shape, dtype=torch.float16)
-            with safe_open(self.root / CACHE_DIR / f"{key}.safetensors", framework="pt") as f:
-                rows = f.get_slice("features")
+            with safe_open(self._camera_file(key), framework="pt") as f:
+                rows = f.get_slice(FEATURES_TENSOR)
                 for b, episode in enumerate(episode_index.tolist()):
                     start, length = m.episode_starts[episode], min(m.episode_lengths[episode], horizon)
                     features[b, :length] = rows[start : start + length]
             out[key] = features
         return out
+
+    def _camera_file(self, key: str) -> Path:
+        return self.root / CACHE_DIR / f"{key}.safetensors"
+
+    def _tensor_headers(self, path: Path) -> dict[str, tuple[str, tuple[int, ...]]]:
+        """name -> (dtype, shape) of every tensor of a safetensors file, from its header; refuses a file that is
+        missing, truncated or not safetensors (safetensors checks that the header covers the file exactly)."""
+        if not path.is_file():
+            raise self._damaged(path, "is missing")
+        try:
+            with safe_open(path, framework="pt") as f:
+                slices = {name: f.get_slice(name) for name in f.keys()}
+                return {name: (s.get_dtype(), tuple(s.get_shape())) for name, s in slices.items()}
+        except SafetensorError as error:
+            raise self._damaged(
+                path, f"is not a readable safetensors file ({error}): it is truncated or corrupted"
+            ) from error
+
+    def _damaged(self, path: Path, problem: str) -> ValueError:
+        return _damaged(path, problem, self.manifest)
+
+
+def rebuild_command(root: Path, manifest: CacheManifest | None = None) -> str:
+    """The CACHE_COMMAND line that writes the cache at ``root`` again from its manifest's source and settings;
+    without a readable manifest, the source is left as placeholders."""
+    if manifest is None:
+        source = "--repo-id <source repo id> --root <source dataset root>"
+    else:
+        m = manifest
+        args = ["--repo-id", m.source_repo_id, "--root", m.source_root, "--backbone", m.backbone,
+                "--image-size", *map(str, m.backbone_image_size)]
+        weights = m.pretrained_backbone_weights
+        args += ["--pretrained-backbone-weights", weights] if weights is not None else ["--seed", str(m.seed)]
+        source = shlex.join(args)
+    return f"{CACHE_COMMAND} {source} --output-root {shlex.quote(str(root))} --overwrite"
+
+
+def source_fingerprint(meta) -> str:
+    """sha256 of what a cache is computed from, in a LeRobotDatasetMetadata: the repo id, the frame count, the
+    episode table (the bytes of ``meta/episodes/``) and the size of every data and video file (where the camera
+    frames are). A copy of the dataset moved to another root keeps its fingerprint."""
+    root = Path(meta.root)
+    digest = hashlib.sha256(json.dumps([meta.repo_id, meta.total_frames]).encode())
+    for path in sorted((root / "meta" / "episodes").rglob("*")):
+        if path.is_file():
+            digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+    sizes = {
+        path.relative_to(root).as_posix(): path.stat().st_size
+        for folder in ("data", "videos") for path in sorted((root / folder).rglob("*")) if path.is_file()
+    }
+    digest.update(json.dumps(sizes, sort_keys=True).encode())
+    return digest.hexdigest()
+
+
+def _damaged(path: Path, problem: str, manifest: CacheManifest | None = None) -> ValueError:
+    """The refusal of a cache file: the file, what is wrong, and the command that rebuilds the whole cache
+    (``path`` is <root>/image_features/<file>)."""
+    return ValueError(f"{path} {problem}. Rebuild the cache: {rebuild_command(path.parent.parent, manifest)}")
+
+
+def _conforms(value, hint) -> bool:
+    """Whether a parsed JSON value has a manifest field's type (a tuple is a JSON list of that length)."""
+    origin, args = get_origin(hint), get_args(hint)
+    if origin is types.UnionType:
+        return any(_conforms(value, arg) for arg in args)
+    if origin is tuple:
+        return isinstance(value, list) and len(value) == len(args) and all(map(_conforms, value, args))
+    if origin is list:
+        return isinstance(value, list) and all(_conforms(v, args[0]) for v in value)
+    if origin is dict:
+        key_hint, value_hint = args
+        return isinstance(value, dict) and all(
+            _conforms(k, key_hint) and _conforms(v, value_hint) for k, v in value.items()
+        )
+    return isinstance(value, hint) and not isinstance(value, bool)  # JSON true is not an int
+
+
+def _type_name(hint) -> str:
+    return str(hint) if get_origin(hint) else hint.__name__
 
 
 def feature_statistics(chunks) -> tuple[Tensor, Tensor]:
@@ -178,16 +346,18 @@ def build_feature_cache(
 ) -> CacheManifest:
     """Compute E_img for every frame of every camera of a dataset and write the derived copy (module docstring).
 
-    ``output_root`` is written whole or not at all. A random backbone (``pretrained_backbone_weights=None``) is
-    initialised from ``seed``. ``progress`` shows a progress bar.
+    ``output_root`` is written whole or not at all; an existing one is replaced only with ``overwrite`` (the refusal
+    says whether it is a cache of the same source, by ``source_fingerprint``). A random backbone
+    (``pretrained_backbone_weights=None``) is initialised from ``seed``. ``progress`` shows a progress bar.
     """
     from lerobot.datasets.dataset_tools import remove_feature
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     output_root = Path(output_root).expanduser().resolve()
-    if output_root.exists() and not overwrite:  # checked again when the copy is moved into place
-        raise FileExistsError(f"{output_root} already exists. Choose another --output-root, or pass --overwrite.")
     source = LeRobotDataset(repo_id, root=root)
+    fingerprint = source_fingerprint(source.meta)
+    if output_root.exists() and not overwrite:  # checked again when the copy is moved into place
+        raise FileExistsError(_kept_output(output_root, source.meta, fingerprint))
     cameras = list(source.meta.camera_keys)
     if not cameras:
         raise ValueError(f"{root} has no camera features (observation.images.*): there is nothing to cache.")
@@ -219,9 +389,12 @@ def build_feature_cache(
         backbone=backbone,
         pretrained_backbone_weights=pretrained_backbone_weights,
         backbone_image_size=tuple(backbone_image_size),
+        seed=seed,
         feature_shape=encoder.feature_shape,
         cameras={key: _chw(source.meta.features[key]["shape"]) for key in cameras},
         source_repo_id=repo_id,
+        source_root=str(Path(source.root).resolve()),
+        source_fingerprint=fingerprint,
         total_frames=total,
         episode_starts=episode_starts,
         episode_lengths=episode_lengths,
@@ -232,10 +405,37 @@ def build_feature_cache(
         cache_dir = staging / CACHE_DIR
         cache_dir.mkdir()
         for key in cameras:
-            save_file({"features": features[key]}, cache_dir / f"{key}.safetensors")
+            save_file({FEATURES_TENSOR: features[key]}, cache_dir / f"{key}.safetensors")
         save_file({k: v.contiguous() for k, v in encoder.trunk.state_dict().items()}, cache_dir / BACKBONE_FILE)
         manifest.write(cache_dir / MANIFEST_FILE)
     return manifest
+
+
+def _kept_output(output_root: Path, meta, fingerprint: str) -> str:
+    """Why an existing --output-root is refused without --overwrite: what it holds, against the dataset to cache."""
+    this = f"{meta.repo_id} at {Path(meta.root).resolve()} ({meta.total_frames} frames, fingerprint {fingerprint[:12]})"
+    if not (output_root / CACHE_DIR).is_dir():
+        return (
+            f"{output_root} already exists and is not a feature cache. Choose another --output-root, or pass "
+            "--overwrite to replace it."
+        )
+    try:
+        built = CacheManifest.read(output_root / CACHE_DIR / MANIFEST_FILE)
+    except ValueError:
+        return (
+            f"{output_root} already exists: a feature cache whose {MANIFEST_FILE} cannot be read, so what it was built "
+            "from is unknown. Choose another --output-root, or pass --overwrite to replace it."
+        )
+    if built.source_fingerprint == fingerprint:
+        return (
+            f"{output_root} already exists: a feature cache of this dataset, {this}. Pass --overwrite to rebuild it, "
+            "or choose another --output-root."
+        )
+    return (
+        f"{output_root} already exists: a feature cache built from another source, {built.source_repo_id} at "
+        f"{built.source_root} ({built.total_frames} frames, fingerprint {built.source_fingerprint[:12]}), not {this}. "
+        "Choose another --output-root, or pass --overwrite to replace it."
+    )
 
 
 def _episode_layout(meta) -> tuple[list[int], list[int]]:
