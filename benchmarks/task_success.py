@@ -26,6 +26,10 @@ of every step (ChronosConfig.head_loss_steps; rows chronos-h<M>), the SSM still 
 --markovian trains Chronos's ablation without history (ChronosConfig.markovian, eq. markov_policy): the same
 network, data and budget with the SSM reset at every step, a Markovian baseline that executes like Chronos.
 
+--window-frames K [--window-stride S] trains the window baseline (ChronosConfig.history_window_frames and
+history_window_stride, eq. window_policy; rows chronos-window<K>x<S>): the SSM from the zero state over K frames S
+steps apart at every step (S = 50 by default; K = 6 is LeRobot's pi05 MEM setting, six frames one second apart).
+
 --ablation KEY trains one row of the paper's action-head ablation (lerobot_chronos.presets.ALOHA_ABLATIONS, e.g.
 regression, diffusion, no_bridge; rows chronos-<KEY>); --seed S another training seed (rows ...-seed<S>);
 --smoothness evaluates with benchmarks.smoothness (lerobot-eval's own rollouts and episode seeds, the executed
@@ -160,11 +164,13 @@ class TrainingClock:
 
 def run_name(args: argparse.Namespace) -> str:
     """The pair's name in file names and the table: the policy, ``-k<K>`` for another IMLE K, ``-h<M>`` for head
-    losses at M steps per episode, ``-markovian``,
+    losses at M steps per episode, ``-markovian``, ``-window<K>x<S>`` for the window of K frames at stride S,
     ``-<ablation>``, ``-<camera>`` from pixels, ``-seed<S>`` for another training seed."""
     return (args.policy + ("" if args.imle_samples is None else f"-k{args.imle_samples}")
             + ("" if args.head_loss_steps is None else f"-h{args.head_loss_steps}")
-            + ("-markovian" if args.markovian else "") + (f"-{args.ablation}" if args.ablation else "")
+            + ("-markovian" if args.markovian else "")
+            + ("" if args.window_frames is None else f"-window{args.window_frames}x{args.window_stride}")
+            + (f"-{args.ablation}" if args.ablation else "")
             + "".join(f"-{c}" for c in args.cameras) + (f"-seed{args.seed}" if args.seed else ""))
 
 
@@ -203,6 +209,9 @@ def run(args: argparse.Namespace) -> dict:
             flags["head_loss_steps"] = args.head_loss_steps
         if args.markovian:
             flags["markovian"] = True
+        if args.window_frames is not None:
+            flags["history_window_frames"] = args.window_frames
+            flags["history_window_stride"] = args.window_stride
         flags.update(ALOHA_ABLATIONS.get(args.ablation, {}))
     clock = TrainingClock(work / f"train_{task}_{name}_segments.json")
     if args.eval_bridge_steps is not None:  # the same weights, another number of bridge steps at inference
@@ -409,6 +418,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--head-loss-steps", type=int,
                         help="Chronos only: the head's losses at M random valid steps per episode (ChronosConfig.head_loss_steps)")
     parser.add_argument("--markovian", action="store_true", help="Chronos only: the ablation without history")
+    parser.add_argument("--window-frames", type=int,
+                        help="Chronos only: the window baseline of K frames (ChronosConfig.history_window_frames)")
+    parser.add_argument("--window-stride", type=int,
+                        help="with --window-frames: S steps between its frames (default: ChronosConfig.history_window_stride)")
     parser.add_argument("--ablation", choices=sorted(ALOHA_ABLATIONS),
                         help="Chronos only: a row of the paper's action-head ablation (lerobot_chronos.presets.ALOHA_ABLATIONS)")
     parser.add_argument("--seed", type=int, default=0, help="lerobot-train's --seed (rows -seed<S> when not 0)")
@@ -438,6 +451,16 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--head-loss-steps is a positive number of steps per episode, for --policy chronos only")
     if args.markovian and args.policy != "chronos":
         parser.error("--markovian is Chronos's ablation without history, for --policy chronos only")
+    if args.window_frames is not None or args.window_stride is not None:
+        if args.policy != "chronos" or args.window_frames is None:
+            parser.error("--window-frames K [--window-stride S] is Chronos's window baseline, for --policy chronos only")
+        if args.window_stride is None:
+            args.window_stride = ChronosConfig.history_window_stride
+        try:  # the config's own checks, at the task's episode length
+            ChronosConfig(history_window_frames=args.window_frames, history_window_stride=args.window_stride,
+                          markovian=args.markovian, max_episode_length=episode_length(args.task), device="cpu")
+        except ValueError as error:
+            parser.error(f"--window-frames {args.window_frames} --window-stride {args.window_stride}: {error}")
     if args.cameras and (args.task not in STOCK_ALOHA_TASKS or args.policy not in ("chronos", "act")):
         parser.error(f"--cameras runs {sorted(STOCK_ALOHA_TASKS)} with --policy chronos or act")
     if args.resume and args.extend:

@@ -229,6 +229,31 @@ def test_task_success_refuses_contradictory_schedules(argv, message, capsys):
     assert done.value.code == 2 and message in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--policy", "act", "--window-frames", "6"], "is Chronos's window baseline, for --policy chronos only"),
+    (["--policy", "chronos", "--window-stride", "30"], "is Chronos's window baseline, for --policy chronos only"),
+    (["--policy", "chronos", "--window-frames", "0"], "`history_window_frames` is the number k of frames"),
+    (["--policy", "chronos", "--window-frames", "9"], "spans (k-1)*s + 1 = 401 steps, longer than max_episode_length=400"),
+    (["--policy", "chronos", "--window-frames", "6", "--markovian"], "are two different baselines"),
+])
+def test_task_success_refuses_a_window_chronos_cannot_train(argv, message, capsys):
+    from benchmarks import task_success
+
+    with pytest.raises(SystemExit) as done:
+        task_success.main(["--task", "transfer_cube", *argv])
+    assert done.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_task_success_names_the_window_run_by_its_frames_and_stride(monkeypatch):
+    from benchmarks import task_success
+
+    names = []
+    monkeypatch.setattr(task_success, "run", lambda args: names.append(task_success.run_name(args)))
+    task_success.main(["--task", "put_back", "--policy", "chronos", "--window-frames", "6"])
+    task_success.main(["--task", "put_back", "--policy", "chronos", "--window-frames", "3", "--window-stride", "20"])
+    assert names == ["chronos-window6x50", "chronos-window3x20"]
+
+
 def test_wilson_interval_matches_its_closed_forms():
     from benchmarks.common import wilson_interval
 

@@ -56,6 +56,16 @@ def test_paper_defaults():
         ({"head_loss_steps": 0}, "`head_loss_steps` is the number of valid steps .* got 0"),
         ({"head_loss_steps": -8}, "`head_loss_steps` .* a positive integer, or null for every step; got -8"),
         ({"head_loss_steps": 0.125}, "`head_loss_steps` .* got 0.125"),
+        ({"history_window_frames": 0}, "`history_window_frames` is the number k of frames .* got 0"),
+        ({"history_window_frames": -2}, "positive integer, or null for the full history; got -2"),
+        ({"history_window_frames": 3, "history_window_stride": 0}, "`history_window_stride` must be a positive integer, got 0"),
+        ({"history_window_stride": 30}, "history_window_stride=30 does nothing without a window: set history_window_frames"),
+        (
+            {"history_window_frames": 6, "max_episode_length": 250},
+            "history_window_frames=6 at history_window_stride=50 spans \\(k-1\\)\\*s \\+ 1 = 251 steps, longer than "
+            "max_episode_length=250",
+        ),
+        ({"history_window_frames": 6, "markovian": True}, "markovian=true .* and history_window_frames=6 .* set one of them"),
         (
             {"action_generator": "diffusion", "use_bridge": False, "denoising_steps": 200},
             "`denoising_steps` \\(200\\) cannot exceed `diffusion_train_timesteps` \\(100\\)",
@@ -65,6 +75,12 @@ def test_paper_defaults():
 def test_out_of_range_hyperparameters_are_refused(overrides, message):
     with pytest.raises(ValueError, match=message):
         ChronosConfig(**overrides)
+
+
+def test_a_window_may_span_the_whole_episode_window():
+    """(k-1)s + 1 = max_episode_length is allowed: LeRobot MEM's 6 frames at 50 fps span 251 steps."""
+    assert ChronosConfig(history_window_frames=6, max_episode_length=251).history_window_span == 251
+    assert ChronosConfig(history_window_frames=1, history_window_stride=7, max_episode_length=1).history_window_span == 1
 
 
 def test_every_ablation_of_the_papers_table_is_a_valid_config():

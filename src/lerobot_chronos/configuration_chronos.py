@@ -63,6 +63,17 @@ class ChronosConfig(PreTrainedConfig):
         markovian: ablation, the Markovian policy of eq. markov_policy: the SSM starts from the zero state at
             every step, so y_t depends on x_t alone; the network, losses and deployment are otherwise
             unchanged. It measures what history buys on a task (``docs/results.md``).
+        history_window_frames: k, the window baseline of eq. window_policy; None (the default) is the full history.
+            At step t the SSM starts from the zero state and reads only the tokens of the k frames
+            t - (k-1)s, ..., t - s, t, and y_t is its output at t; the tokenizer, the head, the losses and
+            deployment are otherwise unchanged. The paper's o_{t-K:t} is s = 1, k = K + 1; the stride is LeRobot's
+            pi05 MEM option's, whose k = 6 frames one second apart are ``history_window_frames=6`` with the default
+            stride at ALOHA's 50 fps. A frame before the episode start is skipped, not fed as a token: the SSM's
+            state before the earliest frame that exists is the zero state, as before step 0 of the full history (a
+            zero token is not nothing: the blocks' LayerNorm and conv biases turn it into an input that moves the
+            state). So a step t < (k-1)s reads t // s + 1 frames, and y_0 is the full history's y_0.
+        history_window_stride: s, the steps between two frames of the window (50: one second at 50 fps); the window
+            spans (k-1)s + 1 steps (``history_window_span``), at most ``max_episode_length``.
         condition_dim: size of c_t = Gamma(y_t, x_t) (eq. condition_mlp).
         imle_samples: K candidates per condition (eq. imle_samples). K trades mode coverage for memory: with
             K at least the number of modes at an aliased moment, a generator that ignores y_t meets the
@@ -157,6 +168,8 @@ class ChronosConfig(PreTrainedConfig):
     ssm_head_dim: int = 64
     ssm_scan_chunk_size: int = 64
     markovian: bool = False
+    history_window_frames: int | None = None
+    history_window_stride: int = 50
 
     # Condition and IMLE prior.
     condition_dim: int = 1024
@@ -220,6 +233,7 @@ class ChronosConfig(PreTrainedConfig):
             "bridge_steps": self.bridge_steps,
             "denoising_steps": self.denoising_steps,
             "diffusion_train_timesteps": self.diffusion_train_timesteps,
+            "history_window_stride": self.history_window_stride,
         }
         for name, value in positive_ints.items():
             if not isinstance(value, int) or value < 1:
@@ -274,7 +288,35 @@ class ChronosConfig(PreTrainedConfig):
                 f"`head_loss_steps` is the number of valid steps per episode whose head losses are taken, a positive "
                 f"integer, or null for every step; got {self.head_loss_steps!r}."
             )
+        self._check_history_window()
         self._check_action_generation()
+
+    def _check_history_window(self) -> None:
+        """The window of eq. window_policy: k >= 1 frames inside one episode window, and not with ``markovian``."""
+        k, s = self.history_window_frames, self.history_window_stride
+        if k is None:
+            if s != 50:
+                raise ValueError(
+                    f"history_window_stride={s} does nothing without a window: set history_window_frames (k) too, "
+                    "or leave history_window_stride at 50."
+                )
+            return
+        if not isinstance(k, int) or k < 1:
+            raise ValueError(
+                f"`history_window_frames` is the number k of frames the window policy reads (eq. window_policy), a "
+                f"positive integer, or null for the full history; got {k!r}."
+            )
+        if self.history_window_span > self.max_episode_length:
+            raise ValueError(
+                f"history_window_frames={k} at history_window_stride={s} spans (k-1)*s + 1 = "
+                f"{self.history_window_span} steps, longer than max_episode_length={self.max_episode_length}: fewer "
+                "frames, a shorter stride, or a longer max_episode_length."
+            )
+        if self.markovian:
+            raise ValueError(
+                f"markovian=true (eq. markov_policy) and history_window_frames={k} (eq. window_policy) are two "
+                "different baselines: set one of them (history_window_frames=1 is the Markovian policy too)."
+            )
 
     def _check_action_generation(self) -> None:
         """The ablation fields take one of their values, and only in combinations that mean something."""
@@ -313,6 +355,13 @@ class ChronosConfig(PreTrainedConfig):
     def denoises(self) -> bool:
         """True for the diffusion and flow-matching heads, which generate the chunk from noise by iterated denoising."""
         return self.action_generator in ("diffusion", "flow_matching")
+
+    @property
+    def history_window_span(self) -> int | None:
+        """(k-1)s + 1, the steps from the window's oldest frame to the present (eq. window_policy); None for the full
+        history."""
+        k = self.history_window_frames
+        return None if k is None else (k - 1) * self.history_window_stride + 1
 
     @property
     def draws_latent(self) -> bool:

@@ -16,6 +16,9 @@ back-propagated through the whole SSM graph (eq. full_temporal_gradient), with r
 step and the sample (training_noise.py).
 Deployment: the policy keeps, per batch row, the SSM caches, the AR(2) latent (eq. latent_ar2) and the
 action queue or temporal ensemble, steps one token per control step and rebuilds all of it in ``reset()``.
+The baselines without full history run the same network: ``ChronosConfig.markovian`` (eq. markov_policy) and
+``ChronosConfig.history_window_frames`` (eq. window_policy), whose deployment keeps the tokens of the window's span
+instead of the caches.
 """
 
 import math
@@ -109,6 +112,28 @@ def action_chunks(actions: Tensor, valid: Tensor, horizon: int) -> Tensor:
     )  # (B, T, H, A)
 
 
+def window_context(ssm: nn.Module, x: Tensor, frames: int, stride: int) -> Tensor:
+    """y_t of the window policy (eq. window_policy) at every step: ``ssm`` from the zero state over the tokens of the
+    steps t - (k-1)s, ..., t - s, t (k = ``frames``, s = ``stride``), its output at t; x (B, T, d) -> (B, T, d).
+
+    Frames before the episode start are skipped (``ChronosConfig.history_window_frames``): step t reads
+    n = min(k, t // s + 1) frames. The steps are grouped by n, and each group runs as one batch of windows.
+    """
+    b, l, d = x.shape
+    pieces = []
+    for n in range(1, frames + 1):
+        first = (n - 1) * stride  # the first step whose window holds n frames
+        if first >= l:
+            break
+        stop = min(n * stride if n < frames else l, l)
+        steps = torch.arange(first, stop, device=x.device)  # (m,)
+        index = steps[:, None] - stride * torch.arange(n - 1, -1, -1, device=x.device)  # (m, n) oldest frame first
+        windows = x[:, index]  # (B, m, n, d)
+        y = ssm(windows.flatten(0, 1))[:, -1]  # (B * m, n, d) -> (B * m, d), the output at t
+        pieces.append(y.view(b, len(steps), d))  # (B, m, d)
+    return torch.cat(pieces, dim=1)  # (B, T, d), the groups in order of t
+
+
 class HistoryCondition(nn.Module):
     """Gamma_omega of eq. condition_mlp: c_t = LN(W_c [y_t ; x_t] + b_c)."""
 
@@ -171,9 +196,13 @@ class ChronosModel(nn.Module):
 
     def context(self, x: Tensor) -> Tensor:
         """y = S(x) (B, T, d) over the whole episode from the zero state, causal; with ``markovian``, each step's
-        token alone from the zero state (eq. markov_policy)."""
-        if self.config.markovian:
-            return self.ssm(x.reshape(-1, 1, x.shape[-1])).view_as(x)
+        token alone from the zero state (eq. markov_policy); with ``history_window_frames``, each step's window of
+        k frames from the zero state (eq. window_policy, ``window_context``)."""
+        cfg = self.config
+        if cfg.markovian:
+            return self.ssm(x.reshape(-1, 1, x.shape[-1])).view_as(x)  # (B * T, 1, d) -> (B, T, d)
+        if cfg.history_window_frames is not None:
+            return window_context(self.ssm, x, cfg.history_window_frames, cfg.history_window_stride)
         return self.ssm(x)
 
     def refine(self, q0: Tensor, x: Tensor) -> Tensor:
@@ -213,7 +242,8 @@ class ChronosModel(nn.Module):
         draws: the steps whose head losses are taken, their weights and their random draws (training_noise.py);
         image_features: camera key -> cached F_t (B, T, M, d_f) for the cameras not in ``observations``.
         The tokenizer, the SSM and c_t run over every step; the head's losses are taken at ``draws.steps`` only, and
-        each of those steps back-propagates through the whole history before it (eq. full_temporal_gradient).
+        each of those steps back-propagates through the whole history before it (eq. full_temporal_gradient), or
+        through its window's frames alone with ``ChronosConfig.history_window_frames``.
         The ablations (``ChronosConfig.action_generator``, ``use_bridge``) replace L_IMLE by the regression loss
         d(G(0, c_t), q*_t), drop the bridge's terms, or take the denoising head's loss alone.
         """
@@ -314,8 +344,11 @@ class ChronosPolicy(PreTrainedPolicy):
         return [p for p in self.parameters() if p.requires_grad]
 
     def reset(self):
-        """Clear every piece of rollout state: SSM caches, AR(2) latent, action queue / ensemble."""
+        """Clear every piece of rollout state: SSM caches or the window's tokens, AR(2) latent, action queue /
+        ensemble."""
         self._caches: list[SSMCache] | None = None
+        span = self.config.history_window_span
+        self._window: deque[Tensor] | None = None if span is None else deque(maxlen=span)  # x of the last span steps
         self._latent: LatentState | None = None
         self._batch_size: int | None = None
         self._last_step: ControlStep | None = None
@@ -395,7 +428,8 @@ class ChronosPolicy(PreTrainedPolicy):
     @property
     def ssm_state(self) -> list[SSMCache] | None:
         """Every SSM layer's recurrent state (conv inputs, h_t) after the latest control step, None after
-        ``reset()``: what a check of long rollouts reads (benchmarks/long_rollout.py)."""
+        ``reset()`` and with a history window (which restarts from the zero state at every step): what a check of
+        long rollouts reads (benchmarks/long_rollout.py)."""
         return self._caches
 
     @property
@@ -409,7 +443,8 @@ class ChronosPolicy(PreTrainedPolicy):
 
     def _observe(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """x_t = phi(o_t, p_t) and (h_t, y_t) = S.step(h_{t-1}, x_t) for one control step (h_{t-1} stays the zero
-        state with ``markovian``).
+        state with ``markovian``); with ``history_window_frames``, y_t = S(x_{t-(k-1)s}, ..., x_{t-s}, x_t) from the
+        zero state over the frames that exist, as ``window_context`` in training (eq. window_policy).
 
         The observation, the batch size and ``noise`` (the step's eps_t, used by ``_generate``) are checked and
         the token computed before any rollout state changes: a rejected call leaves the rollout as it was.
@@ -424,10 +459,16 @@ class ChronosPolicy(PreTrainedPolicy):
         if noise is not None:
             self._check_noise(noise, batch_size)
         x = self.model.tokenizer({k: batch[k][:, None] for k in keys})[:, 0]  # (B, d)
-        caches = self._caches if self._caches is not None else self.model.ssm.alloc(batch_size, device=x.device)
-        y, stepped = self.model.ssm.step(x, caches)  # (B, d)
+        cfg = self.config
+        if self._window is not None:
+            self._window.append(x)  # the tokens of steps max(0, t - (k-1)s), ..., t
+            frames = list(self._window)[:: -cfg.history_window_stride][: cfg.history_window_frames][::-1]  # t-(n-1)s, .., t
+            y = self.model.ssm(torch.stack(frames, dim=1))[:, -1]  # (B, n, d) oldest frame first -> (B, d)
+        else:
+            caches = self._caches if self._caches is not None else self.model.ssm.alloc(batch_size, device=x.device)
+            y, stepped = self.model.ssm.step(x, caches)  # (B, d)
+            self._caches = caches if cfg.markovian else stepped
         self._batch_size = batch_size
-        self._caches = caches if self.config.markovian else stepped
         self._last_step = ControlStep(x, y)
         return x, y
 
