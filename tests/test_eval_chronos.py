@@ -67,3 +67,38 @@ def test_vectorised_rollout_keeps_each_env_state_apart(checkpoint):
     env.close()
     torch.testing.assert_close(beside_b[0], beside_c[0], rtol=0, atol=0)
     assert not torch.equal(beside_b[1], beside_c[1])  # the neighbours themselves did differ
+
+
+def test_parallel_blocks_merge_to_the_same_episodes_as_one_process(checkpoint, tmp_path):
+    """lerobot-chronos-eval-parallel, 4 episodes in blocks of 2: on 2 workers and on 1 the merged seeds, rewards and
+    successes are equal, each block is what lerobot-eval gives for its seeds alone, and a rerun reuses the blocks."""
+    flags = [f"--policy.path={checkpoint}", "--env.type=chronos_aloha", "--env.task=transfer_cube",
+             "--env.episode_length=20", "--env.visualization_height=120", "--env.visualization_width=160",
+             "--eval.n_episodes=4", "--seed=7"]
+    merged = {}
+    for workers in (2, 1):
+        out = tmp_path / f"workers{workers}"
+        cmd = [str(BIN / "lerobot-chronos-eval-parallel"), f"--workers={workers}", "--block=2", "--", *flags,
+               f"--output_dir={out}"]
+        result = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600)
+        assert result.returncode == 0, result.stderr[-4000:]
+        merged[workers] = json.loads((out / "eval_info.json").read_text())
+    assert merged[2]["per_task"] == merged[1]["per_task"] and merged[2]["overall"]["n_episodes"] == 4
+    metrics = merged[2]["per_task"][0]["metrics"]
+    assert metrics["seeds"] == [7, 8, 9, 10] and all(len(metrics[k]) == 4 for k in ("sum_rewards", "successes"))
+    assert merged[2]["overall"]["pc_success"] == 25 * sum(metrics["successes"])
+
+    alone = tmp_path / "alone"  # the second block, seeds 9 and 10, as one plain lerobot-eval
+    cmd = [str(BIN / "lerobot-eval"), *flags[:-2], "--eval.n_episodes=2", "--eval.batch_size=2", "--seed=9",
+           f"--output_dir={alone}"]
+    result = subprocess.run(cmd, capture_output=True, text=True, env={"OMP_NUM_THREADS": "1", **ENV}, timeout=600)
+    assert result.returncode == 0, result.stderr[-4000:]
+    plain = json.loads((alone / "eval_info.json").read_text())["per_task"][0]["metrics"]
+    assert plain["sum_rewards"] == metrics["sum_rewards"][2:] and plain["successes"] == metrics["successes"][2:]
+
+    record = tmp_path / "workers2" / "blocks" / "7-8" / "block.json"
+    written = record.stat().st_mtime_ns
+    cmd = [str(BIN / "lerobot-chronos-eval-parallel"), "--workers=2", "--block=2", "--", *flags,
+           f"--output_dir={tmp_path / 'workers2'}"]
+    assert subprocess.run(cmd, capture_output=True, env=ENV, timeout=600).returncode == 0
+    assert record.stat().st_mtime_ns == written  # reused, not evaluated again
