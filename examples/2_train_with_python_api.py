@@ -17,6 +17,7 @@ from lerobot.utils.feature_utils import dataset_to_policy_features
 
 from lerobot_chronos.configuration_chronos import ChronosConfig
 from lerobot_chronos.modeling_chronos import ChronosPolicy
+from lerobot_chronos.presets import CPU_PRESET
 from lerobot_chronos.processor_chronos import make_chronos_pre_post_processors
 
 parser = argparse.ArgumentParser()
@@ -29,9 +30,7 @@ args = parser.parse_args()
 meta = LeRobotDatasetMetadata(args.repo_id, root=args.root)
 features = dataset_to_policy_features(meta.features)
 config = ChronosConfig(
-    max_episode_length=400,
-    token_dim=128, proprio_dim=64, ssm_layers=2, ssm_state_dim=32, ssm_head_dim=32,
-    condition_dim=128, generator_dim=256, generator_blocks=2, bridge_hidden_dim=256,
+    **CPU_PRESET,  # the CPU size of the main job; ChronosConfig's own defaults are the paper's 0.3B model
     pretrained_backbone_weights=None, device="cpu",
     output_features={k: f for k, f in features.items() if f.type is FeatureType.ACTION},
     input_features={k: f for k, f in features.items() if f.type is not FeatureType.ACTION},
