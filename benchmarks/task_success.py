@@ -42,6 +42,10 @@ figure of each row beside ours (its setup and budget, not ours: for the ordering
     .venv/bin/python -m benchmarks.task_success --task insertion --policy chronos --steps 3000 --smoothness --eval-bridge-steps 10
     .venv/bin/python -m benchmarks.task_success --task insertion --steps 3000 --ablation-tables
 
+--eval-workers W evaluates on W processes (lerobot-chronos-eval-parallel: blocks of 10 consecutive seeds, one
+lerobot-eval each, merged in seed order; the same numbers for any W, though not those of one lerobot-eval over all
+seeds, whose policy draws carry over from batch to batch). Default 1: one lerobot-eval, as the committed rows.
+
 --save-every N writes a checkpoint every N steps; --curve evaluates each one as well (a learning curve: success
 against optimizer steps and training wall time, benchmarks/results/curve_<task>_<policy>_<steps>steps.json, each
 point written as it comes). --resume continues an interrupted run (a long run split over several calls) at its own --steps
@@ -267,6 +271,7 @@ def run(args: argparse.Namespace) -> dict:
         "policy_flags": flags,
         "eval_episodes": eval_episodes,
         "eval_seeds": [eval_seed, eval_seed + eval_episodes - 1],
+        "eval_workers": args.eval_workers,
     }
 
     def evaluate(step: int) -> dict:
@@ -280,6 +285,9 @@ def run(args: argparse.Namespace) -> dict:
             command.append(f"--policy.bridge_steps={args.eval_bridge_steps}")
         if args.smoothness:  # lerobot-eval's rollouts with the same seeds, the executed actions kept
             command = [sys.executable, "-m", "benchmarks.smoothness", *command[1:]]
+        elif args.eval_workers > 1:  # blocks of 10 seeds, one lerobot-eval each, on W processes (parallel_eval.py)
+            command = [str(BIN / "lerobot-chronos-eval-parallel"), f"--workers={args.eval_workers}", "--block=10", "--",
+                       *command[1:]]
         seconds = run_stage("eval", command, out.with_suffix(".log"))
         seconds_to_step = train_seconds.get(step)  # None for a run trained on with --extend (timed by its rows)
         smoothness = json.loads((out / "smoothness.json").read_text())["overall"] if args.smoothness else {}
@@ -404,6 +412,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--eval-episodes", type=int, default=50)
     parser.add_argument("--eval-seed", type=int, default=1000)
+    parser.add_argument("--eval-workers", type=int, default=1,
+                        help="evaluate on W processes with lerobot-chronos-eval-parallel (blocks of 10 seeds); 1: one lerobot-eval")
     parser.add_argument("--work", type=Path, default=Path("outputs/benchmarks"), help="data, checkpoints, logs")
     parser.add_argument("--resume", action="store_true",
                         help="continue the pair's interrupted run in --work at its own --steps (one schedule), then evaluate")
@@ -447,6 +457,8 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--task and --policy are required (or --table)")
     if args.imle_samples is not None and (args.policy != "chronos" or args.imle_samples < 1):
         parser.error("--imle-samples is a positive number of IMLE candidates, for --policy chronos only")
+    if args.eval_workers < 1 or (args.eval_workers > 1 and args.smoothness):
+        parser.error("--eval-workers is a positive number of evaluation processes, and --smoothness runs its own (one)")
     if args.head_loss_steps is not None and (args.policy != "chronos" or args.head_loss_steps < 1):
         parser.error("--head-loss-steps is a positive number of steps per episode, for --policy chronos only")
     if args.markovian and args.policy != "chronos":
