@@ -3,6 +3,7 @@ LeRobot's factories, and push_to_hub (offline, capturing what would be uploaded)
 
 import json
 import re
+from importlib.metadata import version
 from pathlib import Path
 
 import pytest
@@ -113,8 +114,9 @@ def test_checkpoint_loads_through_lerobot_factories_with_the_same_actions(traine
     assert a.shape == (5, 1, 3) and a.abs().max() < 5
 
 
-def test_push_to_hub_uploads_what_lerobot_train_would(trained_checkpoint, monkeypatch):
-    """The calls lerobot-train makes at the end of a run with push_to_hub=true, with the network replaced."""
+def test_push_to_hub_uploads_what_lerobot_train_would(trained_checkpoint, reach_dataset_root, monkeypatch, tmp_path):
+    """The calls lerobot-train makes at the end of a run with push_to_hub=true, with the network replaced: the card
+    is Chronos's (hub_card.py) and the uploaded folder loads and acts as the checkpoint does."""
     from huggingface_hub import HfApi, RepoCard
     from lerobot.configs.train import TrainPipelineConfig
 
@@ -142,7 +144,7 @@ def test_push_to_hub_uploads_what_lerobot_train_would(trained_checkpoint, monkey
     policy.config.repo_id = "someone/chronos-reach"
     cfg = TrainPipelineConfig.from_pretrained(checkpoint)
     cfg.policy = policy.config
-    policy.push_model_to_hub(cfg)
+    policy.push_model_to_hub(cfg, dataset_meta=LeRobotDatasetMetadata("local/reach", root=reach_dataset_root))
     pre, post = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
     pre.push_to_hub(policy.config.repo_id)
     post.push_to_hub(policy.config.repo_id)
@@ -150,5 +152,29 @@ def test_push_to_hub_uploads_what_lerobot_train_would(trained_checkpoint, monkey
     files = uploads["someone/chronos-reach"]
     assert {"config.json", "model.safetensors", "train_config.json", "README.md"} <= set(files)
     assert {"policy_preprocessor.json", "policy_postprocessor.json"} <= set(files)
-    assert b"chronos" in files["README.md"]
     assert b'"type": "chronos"' in files["config.json"]
+
+    card = RepoCard(files["README.md"].decode())
+    assert card.data.library_name == "lerobot" and card.data.pipeline_tag == "robotics"
+    assert card.data.license == "apache-2.0" and {"chronos", "lerobot", "robotics"} <= set(card.data.tags)
+    assert card.data.get("datasets") is None  # local/reach has no Hub page
+    head = card.text.strip().splitlines()[:5]
+    assert f"`pip install lerobot_policy_chronos=={version('lerobot_policy_chronos')}`" in " ".join(head)
+    text = " ".join(card.text.split())
+    assert "*Chronos: A Physics-Informed Full-History Framework for Non-Markovian Long-Horizon Manipulation*" in text
+    assert "Yulin Zhou" in text and "@misc{zhou_chronos," in text
+    assert "`local/reach`, local: read from a folder on the training machine, not from the Hugging Face Hub" in text
+    assert "huggingface.co/datasets/local" not in text and "**Episodes:** 6" in text
+    parameters = sum(p.numel() for p in policy.parameters())
+    assert f"**Parameters:** {parameters:,} (" in text and "frozen image backbone" not in text
+    assert "**Configuration:** custom, with `backbone_image_size=(32, 32)`, `bridge_hidden_dim=16`," in text
+    assert "**Image backbone:** none (no camera inputs)" in text
+    assert "lerobot-eval --policy.path=someone/chronos-reach --env.type=<env>" in text
+
+    downloaded = tmp_path / "someone" / "chronos-reach"
+    downloaded.mkdir(parents=True)
+    for name, content in files.items():
+        (downloaded / name).write_bytes(content)
+    again = ChronosPolicy.from_pretrained(downloaded)
+    pre_again, post_again = make_pre_post_processors(again.config, pretrained_path=str(downloaded))
+    torch.testing.assert_close(_rollout(again, pre_again, post_again), _rollout(policy, pre, post), rtol=0, atol=0)

@@ -40,6 +40,7 @@ from lerobot_chronos.bridge import AccelerationField, integrate_bridge, noisy_br
 from lerobot_chronos.configuration_chronos import OBS_POINT_CLOUD, ChronosConfig
 from lerobot_chronos.denoising import ChunkDenoiser, DiffusionHead, FlowMatchingHead
 from lerobot_chronos.feature_cache import CACHE_COMMAND, FeatureCache
+from lerobot_chronos.hub_card import model_card
 from lerobot_chronos.imle import ChunkGenerator, nearest_candidate, sample_candidates
 from lerobot_chronos.latent import LatentState, init_latent, latent_ar2_step
 from lerobot_chronos.processor_chronos import check_saved_processors
@@ -604,6 +605,10 @@ class ChronosPolicy(PreTrainedPolicy):
             )
         model.load_state_dict(state, strict=True)
         return model
+
+    def generate_model_card(self, dataset_repo_id, model_type, license, tags, cfg=None, dataset_meta=None):
+        """The card of LeRobot's push: the plugin to install, the paper, size, data, lerobot-eval (hub_card.py)."""
+        return model_card(self, dataset_repo_id, license, tags, cfg=cfg, dataset_meta=dataset_meta)
 
     @classmethod
     def from_pretrained(cls, pretrained_name_or_path, *, config: ChronosConfig | None = None, **kwargs):

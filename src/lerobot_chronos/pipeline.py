@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+from lerobot_chronos.hub_card import STOCK_ALOHA_TASKS
 from lerobot_chronos.sim.hidden_goal_maze import env as hidden_goal
 from lerobot_chronos.sim.aloha_tasks import get_task
 
@@ -44,10 +45,6 @@ MAZE_TASK = "hidden_goal_maze"
 def episode_length(task: str) -> int:
     """Control steps of one episode of ``task`` (an ALOHA task name or ``hidden_goal_maze``)."""
     return hidden_goal.EPISODE_LENGTH if task == MAZE_TASK else get_task(task).episode_length
-
-
-# LeRobot's stock gym-aloha env of each precision task (``lerobot-eval --env.type=aloha``).
-STOCK_ALOHA_TASKS = {"transfer_cube": "AlohaTransferCube-v0", "insertion": "AlohaInsertion-v0"}
 
 
 def record_command(
