@@ -47,6 +47,7 @@ from tqdm import tqdm
 
 from lerobot_chronos.staging import staged_directory
 from lerobot_chronos.tokens import BACKBONE_FEATURE_DIMS, FrozenImageEncoder, backbone_feature_shape
+from lerobot_chronos.video_backend import lerobot_fallback_unlogged, video_backend
 
 CACHE_DIR = "image_features"
 MANIFEST_FILE = "manifest.json"
@@ -354,7 +355,7 @@ def build_feature_cache(
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     output_root = Path(output_root).expanduser().resolve()
-    source = LeRobotDataset(repo_id, root=root)
+    source = LeRobotDataset(repo_id, root=root, video_backend=video_backend())
     fingerprint = source_fingerprint(source.meta)
     if output_root.exists() and not overwrite:  # checked again when the copy is moved into place
         raise FileExistsError(_kept_output(output_root, source.meta, fingerprint))
@@ -401,7 +402,8 @@ def build_feature_cache(
         package_version=version("lerobot_policy_chronos"),
     )
     with staged_directory(output_root, overwrite) as staging:
-        remove_feature(source, cameras, output_dir=staging, repo_id=output_repo_id or f"{repo_id}_image_features")
+        with lerobot_fallback_unlogged():  # the copy it opens takes no video_backend (it has no videos)
+            remove_feature(source, cameras, output_dir=staging, repo_id=output_repo_id or f"{repo_id}_image_features")
         cache_dir = staging / CACHE_DIR
         cache_dir.mkdir()
         for key in cameras:

@@ -126,6 +126,7 @@ def record_episodes(
                 robot_type=robot_type,
                 use_videos=videos,
                 image_writer_threads=4 if has_images else 0,
+                video_backend="pyav",  # LeRobot's decoder for reading back, which a recording never does
             )
             seed = start_seed
             with tqdm(total=num_episodes, desc=f"recording {task}", unit="episode", disable=not progress) as bar:
