@@ -40,8 +40,8 @@ def dataset_root(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def two_process_run(dataset_root, tmp_path_factory) -> tuple[Path, str]:
-    """The README's multi-GPU command on two CPU processes: --policy.device=cpu makes lerobot-train's Accelerator
-    run them as accelerate's MULTI_CPU (gloo). (`accelerate launch --cpu` would start one process.)"""
+    """The multi-GPU command of docs/usage.md on two CPU processes: --policy.device=cpu makes lerobot-train's
+    Accelerator run them as accelerate's MULTI_CPU (gloo). (`accelerate launch --cpu` would start one process.)"""
     output_dir = tmp_path_factory.mktemp("train") / "run"
     launch = [ACCELERATE, "launch", "--multi_gpu", "--num_processes=2", "--num_machines=1", "--mixed_precision=no"]
     launch += ["--dynamo_backend=no", f"--main_process_port={_free_port()}", LEROBOT_TRAIN]
