@@ -11,6 +11,7 @@ from pathlib import Path
 from lerobot.datasets import LeRobotDataset
 
 from lerobot_chronos.sim.record import record_dataset
+from lerobot_chronos.video_backend import video_backend
 
 parser = argparse.ArgumentParser()
 parser.add_argument("--task", default="transfer_cube")
@@ -23,5 +24,6 @@ summary = record_dataset(args.task, args.root, num_episodes=args.episodes, camer
                          image_height=240, image_width=320)
 print(summary)
 
-dataset = LeRobotDataset(f"local/aloha_sim_{args.task}_scripted", root=args.root)
+# video_backend(): torchcodec where FFmpeg is installed, else pyav without torchcodec's tracebacks
+dataset = LeRobotDataset(f"local/aloha_sim_{args.task}_scripted", root=args.root, video_backend=video_backend())
 print(f"{dataset.num_episodes} episodes, {dataset.num_frames} frames, features: {sorted(dataset.features)}")

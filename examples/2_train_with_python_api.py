@@ -18,6 +18,7 @@ from lerobot.utils.feature_utils import dataset_to_policy_features
 from lerobot_chronos.configuration_chronos import ChronosConfig
 from lerobot_chronos.modeling_chronos import ChronosPolicy
 from lerobot_chronos.presets import CPU_PRESET
+from lerobot_chronos.video_backend import video_backend
 from lerobot_chronos.processor_chronos import make_chronos_pre_post_processors
 
 parser = argparse.ArgumentParser()
@@ -38,7 +39,8 @@ config = ChronosConfig(
 policy = ChronosPolicy(config)
 preprocessor, postprocessor = make_chronos_pre_post_processors(config, dataset_stats=meta.stats)
 
-dataset = LeRobotDataset(args.repo_id, root=args.root, delta_timestamps=resolve_delta_timestamps(config, meta))
+dataset = LeRobotDataset(args.repo_id, root=args.root, delta_timestamps=resolve_delta_timestamps(config, meta),
+                         video_backend=video_backend())  # torchcodec where FFmpeg is installed, else pyav
 loader = torch.utils.data.DataLoader(dataset, batch_size=2, shuffle=True, drop_last=True)
 optimizer = config.get_optimizer_preset().build(policy.get_optim_params())
 

@@ -8,4 +8,4 @@ fi
 .venv/bin/python -m pip install --quiet --upgrade pip
 .venv/bin/python -m pip install --quiet -e ".[test]"
 # torchcodec, LeRobot's faster video decoder, loads only beside FFmpeg's shared libraries; a note where it cannot.
-.venv/bin/python -c "import torchcodec" 2>/dev/null || echo "note: torchcodec cannot load without FFmpeg's shared libraries (Debian/Ubuntu: apt-get install ffmpeg): video is decoded with pyav, and lerobot-train prints torchcodec's load error (harmless) before it falls back to pyav."
+.venv/bin/python -c "import torchcodec" 2>/dev/null || echo "note: torchcodec cannot load without FFmpeg's shared libraries (Debian/Ubuntu: apt-get install ffmpeg): video is decoded with pyav."

@@ -15,6 +15,7 @@ def run_example(name: str, *flags) -> str:
     result = subprocess.run([sys.executable, str(EXAMPLES / name), *map(str, flags)], capture_output=True, text=True,
                             env=ENV, timeout=600)
     assert result.returncode == 0, result.stderr[-4000:]
+    assert "Traceback" not in result.stderr, result.stderr[-4000:]  # e.g. torchcodec's, without FFmpeg
     return result.stdout
 
 

@@ -7,7 +7,8 @@ and ten tracebacks, again at each dataset it opens. ``video_backend`` decides on
 warning instead, and the commands pass it to the datasets they open. A dataset LeRobot opens inside its own functions
 takes no ``video_backend`` (``dataset_tools.remove_feature``'s copy): ``lerobot_fallback_unlogged`` drops LeRobot's
 log of that check. The recorders pass ``"pyav"`` outright: LeRobot uses the backend only to read a dataset back,
-which a recording never does.
+which a recording never does. LeRobot's own commands (``lerobot-train``, ``lerobot-eval``) open their datasets
+themselves, after importing the plugin's discovery shim, which calls ``quiet_lerobot_fallback``.
 """
 
 import contextlib
@@ -49,3 +50,10 @@ def lerobot_fallback_unlogged() -> Iterator[None]:
         yield
     finally:
         lerobot_logger.removeFilter(_not_lerobot_backend_check)
+
+
+def quiet_lerobot_fallback() -> None:
+    """Where torchcodec cannot load: say so once and drop LeRobot's own log of that check for the rest of the process.
+    Only that check's records go (LeRobot's choice of pyav is unchanged); nothing changes where torchcodec loads."""
+    if video_backend() == "pyav":
+        logging.getLogger("lerobot.utils.import_utils").addFilter(_not_lerobot_backend_check)
