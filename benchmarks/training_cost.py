@@ -63,7 +63,7 @@ def candidates(repo_id: str, cache_root: Path, video_root: Path, state_root: Pat
                           "flags": ["--policy.type=chronos", *CHRONOS_FLAGS, "--batch_size=2"]},
         "chronos_video": {"label": "Chronos, raw video", "batch": "1 episode", "root": video_root,
                           "flags": ["--policy.type=chronos", *CHRONOS_FLAGS, "--batch_size=1",
-                                    "--policy.standardize_image_features=false"]},  # its statistics come from a cache
+                                    "--policy.standardize_image_features=false"]},  # as measured: no one-time estimate
         "act": {"label": "ACT, LeRobot defaults", "batch": "8 frames", "root": video_root,
                 "flags": ["--policy.type=act", "--policy.pretrained_backbone_weights=null", "--batch_size=8"]},
         "chronos_state": {"label": "Chronos, state only", "batch": "2 episodes", "root": state_root,
@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> None:
     cache_root, state_root = args.work / "cache", args.work / "state_only"
     wall, peak_gb = run_tree(
         [str(BIN / "lerobot-chronos-cache-features"), "--repo-id", args.repo_id, "--root", str(args.root),
-         "--output-root", str(cache_root), "--overwrite"],
+         "--pretrained-backbone-weights", "null", "--output-root", str(cache_root), "--overwrite"],
         args.work / "cache.log",
     )
     manifest = json.loads((cache_root / CACHE_DIR / "manifest.json").read_text())

@@ -35,7 +35,7 @@ config = ChronosConfig(
     output_features={k: f for k, f in features.items() if f.type is FeatureType.ACTION},
     input_features={k: f for k, f in features.items() if f.type is not FeatureType.ACTION},
 )
-policy = ChronosPolicy(config)
+policy = ChronosPolicy(config, dataset_meta=meta)  # as make_policy does: camera features' statistics come from it
 preprocessor, postprocessor = make_chronos_pre_post_processors(config, dataset_stats=meta.stats)
 
 dataset = LeRobotDataset(args.repo_id, root=args.root, delta_timestamps=resolve_delta_timestamps(config, meta))

@@ -1,8 +1,10 @@
 """The frozen image-feature cache: built once with lerobot-chronos-cache-features, trained on through lerobot-train,
-refused when it does not match, and deployed on raw images with the same tokens and actions."""
+refused when it does not match, and deployed on raw images with the same tokens and actions. The command's backbone
+defaults are the policy's, and offline both refuse pretrained weights they cannot load with the same one-flag fix."""
 
 import json
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -13,13 +15,22 @@ import torch
 from lerobot.configs.types import FeatureType
 from lerobot.datasets import LeRobotDataset, LeRobotDatasetMetadata
 from safetensors.torch import load_file
+from torchvision.models import ResNet18_Weights, resnet18
 
-from lerobot_chronos.feature_cache import CACHE_DIR, FEATURE_STD_FLOOR, build_feature_cache, feature_statistics, main
+from lerobot_chronos.configuration_chronos import ChronosConfig
+from lerobot_chronos.feature_cache import (
+    CACHE_DIR,
+    FEATURE_STD_FLOOR,
+    CacheManifest,
+    build_feature_cache,
+    feature_statistics,
+    main,
+)
 from lerobot_chronos.latent import init_latent, latent_ar2_step
 from lerobot_chronos.modeling_chronos import ChronosPolicy, episodes_from_windows
 from lerobot_chronos.staging import staged_directory
 from tests.conftest import TINY, tiny_cli_flags
-from tests.helpers import config_for, episode_dataset, first_frames_batch
+from tests.helpers import LEROBOT_TRAIN, config_for, episode_dataset, first_frames_batch, run_command
 
 CAMERA = "observation.images.top"
 IMAGE_SIZE = TINY["backbone_image_size"]
@@ -31,9 +42,8 @@ TOKEN_ATOL = 2e-2
 @pytest.fixture(scope="module")
 def cache_root(reach_image_dataset_root, tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("cache") / "reach_features"
-    build_feature_cache(
-        "local/reach", reach_image_dataset_root, root, backbone_image_size=IMAGE_SIZE, num_workers=0, progress=False
-    )
+    build_feature_cache("local/reach", reach_image_dataset_root, root, pretrained_backbone_weights=None,
+                        backbone_image_size=IMAGE_SIZE, num_workers=0, progress=False)
     return root
 
 
@@ -211,3 +221,73 @@ def test_lerobot_train_on_the_cache_deploys_on_raw_images(reach_image_dataset_ro
         policy.select_action(hwc)
     with pytest.raises(ValueError, match="expected float images in \\[0, 1\\]"):
         policy.select_action({**observation, CAMERA: (observation[CAMERA] * 255).to(torch.uint8)})
+
+
+# --- Defaults shared with the policy, and pretrained weights that cannot be loaded ----------------------------------
+
+BACKBONE_FLAGS = ("--policy.vision_backbone", "--policy.pretrained_backbone_weights", "--policy.backbone_image_size")
+
+
+def sizes_without_backbone_flags() -> list[str]:
+    """The TINY config's lerobot-train flags, less those that choose the backbone, its weights and image size."""
+    return [flag for flag in tiny_cli_flags() if not flag.startswith(BACKBONE_FLAGS)]
+
+
+def test_the_cache_command_builds_what_the_policy_asks_for_and_its_train_command_trains(
+    reach_image_dataset_root, tmp_path, monkeypatch, capsys
+):
+    """No backbone flag on either command: the cache is built with ChronosConfig's backbone, weights and image size,
+    and the lerobot-train command it prints trains on it. The pretrained weights come from a local copy: a stand-in
+    file where torchvision keeps its download (torch.hub checks a file's hash only when it downloads it)."""
+    weights_file = tmp_path / "torch" / "hub" / "checkpoints" / Path(ResNet18_Weights.DEFAULT.url).name
+    weights_file.parent.mkdir(parents=True)
+    torch.save(resnet18().state_dict(), weights_file)
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
+    cache = tmp_path / "cache"
+    args = ["--repo-id", "local/reach", "--root", str(reach_image_dataset_root), "--output-root", str(cache)]
+    assert main([*args, "--num-workers", "0"]) == 0
+    manifest = CacheManifest.read(cache / CACHE_DIR / "manifest.json")
+    defaults = ChronosConfig()
+    assert (manifest.backbone, manifest.pretrained_backbone_weights, manifest.backbone_image_size) == (
+        defaults.vision_backbone, defaults.pretrained_backbone_weights, defaults.backbone_image_size
+    ) == ("resnet18", "DEFAULT", (240, 320))
+    command = shlex.split(capsys.readouterr().out.splitlines()[-1])
+    assert command == ["lerobot-train", "--policy.type=chronos", "--dataset.repo_id=local/reach_image_features",
+                       f"--dataset.root={cache}", "--policy.push_to_hub=false"]
+    output_dir = tmp_path / "run"
+    run_command([LEROBOT_TRAIN, *command[1:], *sizes_without_backbone_flags(), "--steps=2", "--batch_size=2",
+                 "--num_workers=0", f"--output_dir={output_dir}", "--wandb.enable=false"])
+    config = json.loads((output_dir / "checkpoints" / "last" / "pretrained_model" / "config.json").read_text())
+    assert (config["pretrained_backbone_weights"], config["backbone_image_size"]) == ("DEFAULT", [240, 320])
+
+
+def test_offline_both_commands_refuse_pretrained_weights_with_the_one_flag_fix(
+    reach_image_dataset_root, tmp_path, monkeypatch, capsys
+):
+    """No network (a proxy that refuses every connection) and no local copy: the cache command and lerobot-train each
+    refuse the default pretrained weights with the flag that selects a random frozen backbone, without the download's
+    traceback."""
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
+    for name in ("https_proxy", "HTTPS_PROXY", "http_proxy", "HTTP_PROXY"):
+        monkeypatch.setenv(name, "http://127.0.0.1:9")
+    for name in ("no_proxy", "NO_PROXY"):
+        monkeypatch.delenv(name, raising=False)
+    refusal = "Could not load the pretrained weights 'DEFAULT' of the resnet18 backbone"
+    fix = "Use a random frozen initialisation instead: {}=null."
+
+    args = ["--repo-id", "local/reach", "--root", str(reach_image_dataset_root), "--output-root", str(tmp_path / "c")]
+    assert main([*args, "--num-workers", "0"]) == 1
+    err = capsys.readouterr().err
+    assert refusal in err and fix.format("--pretrained-backbone-weights") in err and "Traceback" not in err
+    assert not (tmp_path / "c").exists()
+
+    cmd = [LEROBOT_TRAIN, "--policy.type=chronos", "--dataset.repo_id=local/reach",
+           f"--dataset.root={reach_image_dataset_root}", "--policy.push_to_hub=false", *sizes_without_backbone_flags(),
+           "--policy.backbone_image_size=[32,32]", "--steps=1", "--num_workers=0", f"--output_dir={tmp_path / 'run'}",
+           "--wandb.enable=false"]
+    result = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, timeout=300,
+                            env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    assert result.returncode != 0
+    assert f"RuntimeError: {refusal}" in result.stderr, result.stderr[-3000:]
+    assert fix.format("--policy.pretrained_backbone_weights") in result.stderr
+    assert "urllib" not in result.stderr and "torch/hub.py" not in result.stderr  # the download's traceback is dropped

@@ -236,7 +236,8 @@ def test_the_rebuild_command_of_a_refusal_rebuilds_the_cache(cache, cache_root, 
     command = shlex.split(str(caught.value).split("Rebuild the cache: ")[1])
     assert command == [
         CACHE_COMMAND, "--repo-id", "local/reach", "--root", str(reach_image_dataset_root), "--backbone", "resnet18",
-        "--image-size", "32", "32", "--seed", "0", "--output-root", str(cache), "--overwrite",
+        "--image-size", "32", "32", "--pretrained-backbone-weights", "null", "--seed", "0", "--output-root", str(cache),
+        "--overwrite",
     ]
     assert rebuild_command(cache) == (  # without a readable manifest
         f"{CACHE_COMMAND} --repo-id <source repo id> --root <source dataset root> --output-root {cache} --overwrite"
@@ -272,7 +273,8 @@ def test_the_cache_command_replaces_an_existing_cache_only_when_told(cache, reac
     ours, theirs = (fingerprint(root) for root in (reach_image_dataset_root, other))
     manifest_path = cache / CACHE_DIR / MANIFEST_FILE
     before = manifest_path.read_bytes()
-    args = ["--repo-id", "local/reach", "--image-size", "32", "32", "--num-workers", "0", "--output-root", str(cache)]
+    args = ["--repo-id", "local/reach", "--image-size", "32", "32", "--pretrained-backbone-weights", "null",
+            "--num-workers", "0", "--output-root", str(cache)]
 
     assert main([*args, "--root", str(reach_image_dataset_root)]) == 1
     assert f"already exists: a feature cache of this dataset, local/reach at {reach_image_dataset_root} (14 frames, " \

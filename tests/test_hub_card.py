@@ -81,8 +81,8 @@ def test_the_card_names_the_cache_its_source_and_the_frozen_backbone(reach_image
     """Built on a feature cache (as lerobot-train's push is), the card says the features were cached and of which
     dataset; pushed from a loaded checkpoint without its dataset, it says that this is not known."""
     root = tmp_path / "reach_features"
-    build_feature_cache("local/reach", reach_image_dataset_root, root, backbone_image_size=TINY["backbone_image_size"],
-                        num_workers=0, progress=False)
+    build_feature_cache("local/reach", reach_image_dataset_root, root, pretrained_backbone_weights=None,
+                        backbone_image_size=TINY["backbone_image_size"], num_workers=0, progress=False)
     meta = LeRobotDatasetMetadata("local/reach_image_features", root=root)
     policy = ChronosPolicy(config_for(root), dataset_meta=meta)
     cfg = train_config("local/reach_image_features", str(root), policy.config)

@@ -84,8 +84,8 @@ def test_pointnet_is_permutation_invariant():
 def test_image_episodes_train_through_the_dataset(reach_image_dataset_root):
     cfg = config_for(reach_image_dataset_root, max_episode_length=10)
     batch = first_frames_batch(episode_dataset(reach_image_dataset_root, cfg), [0, 1])
-    with pytest.raises(ValueError, match="standardize_image_features=false"):  # the statistics come from a cache
-        ChronosPolicy(cfg).forward(batch)
+    with pytest.raises(ValueError, match="dataset_meta=.* or train without them: standardize_image_features=False"):
+        ChronosPolicy(cfg).forward(batch)  # built without its dataset, the policy has no statistics to standardise with
     cfg.standardize_image_features = False
     policy = ChronosPolicy(cfg)
     assert batch["observation.images.top"].shape == (2, 20, 3, 32, 32)

@@ -45,7 +45,8 @@ CHILD = textwrap.dedent(
 
     record_episodes("look", root, "local/look", 10, features, "none", frames, lambda kept, failed: {{}},
                     num_episodes=2, progress=False)
-    build_feature_cache("local/look", root, cache, backbone_image_size=(32, 32), num_workers=0, progress=False)
+    build_feature_cache("local/look", root, cache, pretrained_backbone_weights=None, backbone_image_size=(32, 32),
+                        num_workers=0, progress=False)
     print("{LEROBOT_DEFAULT}", file=sys.stderr, flush=True)
     LeRobotDataset("local/look", root=root)
     """

@@ -49,13 +49,20 @@ class ChronosConfig(PreTrainedConfig):
             LVD-142M for DINOv2; a torchvision enum name also works for the ResNet), None for a random frozen
             initialisation. Camera images are normalised by the backbone with ImageNet statistics, not by the
             dataset's (VISUAL is IDENTITY in ``normalization_mapping``), so the feature cache and deployment agree.
+            ``vision_backbone``, this and ``backbone_image_size`` are the defaults of ``lerobot-chronos-cache-features``
+            too, so a cache built without backbone flags trains without them.
         backbone_image_size: (h, w) every camera image is resized to inside the policy before the backbone, in the
             feature cache and at deployment alike; multiples of 14 for DINOv2.
         standardize_image_features: standardise F_t per location and channel with the statistics of the training
-            frames before the adapter (eq. feature_standardisation, our addition): the feature cache supplies them
-            (``lerobot-chronos-cache-features``), the checkpoint keeps them. Training on raw camera images without a
-            cache needs ``false``. A linear probe on a random frozen ResNet18 places the cube 3x more precisely with
-            them (``docs/results.md``, "Does the frozen image descriptor locate the cube?").
+            frames before the adapter (eq. feature_standardisation, our addition), computed when the policy is created
+            and kept in the checkpoint (``from_pretrained`` and ``lerobot-train --resume`` load them): over every frame
+            from the feature cache (``lerobot-chronos-cache-features``), or, training on the camera dataset itself,
+            estimated from 500 evenly spaced frames (every frame of a smaller dataset; fewer than 100 are refused).
+            The estimate decodes and encodes those frames once: about 150 s for a 50-episode, 400-frame dataset of
+            the hub format (500 frames at 270-330 ms each, ResNet18 at 240x320 on a 2-core AMD EPYC beside two
+            training runs; the cost does not grow with the dataset). A linear probe on a random frozen ResNet18
+            places the cube 3x more precisely with them (``docs/results.md``, "Does the frozen image descriptor
+            locate the cube?").
         perception_chunk_size: C, frames per no-grad backbone call (eq. chunk_token_extract).
         pointnet_dims: widths of the shared per-point MLP eta_pc (eq. point_local_feat).
         ssm_layers, ssm_state_dim, ssm_expand, ssm_conv_width, ssm_head_dim: the Mamba-2 style stack.

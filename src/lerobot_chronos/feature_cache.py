@@ -11,7 +11,8 @@ The image backbone is frozen (eq. image_features), so its output F_t for a recor
         backbone.safetensors      the frozen backbone's weights (so a random initialisation is reproduced exactly)
         <camera key>.safetensors  ``features``: (total_frames, M, d_f) float16; row i is the frame whose index is i
 
-``lerobot-train --dataset.root=<output> --policy.type=chronos`` then trains on the cache: ``ChronosPolicy`` finds
+The command's backbone, weights and image size default to ``ChronosConfig``'s, so the training command it prints,
+``lerobot-train --policy.type=chronos --dataset.root=<output>``, needs no backbone flag. ``ChronosPolicy`` finds
 the manifest through the dataset's metadata, checks it against its config, declares the cached cameras as its
 VISUAL inputs (so the checkpoint deploys on raw camera images, the env's pixels), loads the backbone from
 ``backbone.safetensors`` and reads each episode's rows of features in ``forward``.
@@ -29,11 +30,13 @@ window of (M, d_f) arrays takes tens of seconds per sample; a safetensors file i
 import argparse
 import hashlib
 import json
+import logging
 import reprlib
 import shlex
 import sys
+import time
 import types
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from importlib.metadata import version
 from pathlib import Path
 from typing import get_args, get_origin, get_type_hints
@@ -45,6 +48,7 @@ from safetensors.torch import load_file, save_file
 from torch import Tensor
 from tqdm import tqdm
 
+from lerobot_chronos.configuration_chronos import ChronosConfig
 from lerobot_chronos.staging import staged_directory
 from lerobot_chronos.tokens import BACKBONE_FEATURE_DIMS, FrozenImageEncoder, backbone_feature_shape
 from lerobot_chronos.video_backend import lerobot_fallback_unlogged, video_backend
@@ -57,6 +61,11 @@ FEATURES_TENSOR = "features"  # the one tensor of a camera's file
 FEATURES_DTYPE = "F16"  # safetensors' name of torch.float16
 FEATURE_STD_FLOOR = 1e-2  # eq. feature_standardisation; typical frame-to-frame deviations are 0.1-1 (random ResNet18)
 STATISTICS_ROWS = 1024  # cached frames per read when computing the statistics
+# Frames the estimate of eq. feature_standardisation without a cache reads, and the fewest it accepts
+# (estimated_feature_statistics; their accuracy is measured in docs/method.md, eq. feature_standardisation).
+STATISTICS_SAMPLE_FRAMES = 500
+STATISTICS_MIN_FRAMES = 100
+POLICY_DEFAULTS = {f.name: f.default for f in fields(ChronosConfig)}  # the cache command's defaults
 
 
 @dataclass(frozen=True)
@@ -258,19 +267,53 @@ class FeatureCache:
         return _damaged(path, problem, self.manifest)
 
 
+def cache_command_line(
+    repo_id: str, root, output_root, backbone: str, weights: str | None, image_size, seed: int = 0
+) -> str:
+    """The CACHE_COMMAND line that caches the dataset ``repo_id`` at ``root`` into ``output_root`` with these
+    backbone settings, every one spelled out (a random initialisation: ``--pretrained-backbone-weights null`` and
+    its ``--seed``)."""
+    args = ["--repo-id", repo_id, "--root", str(root), "--backbone", backbone, "--image-size", *map(str, image_size),
+            "--pretrained-backbone-weights", "null" if weights is None else weights]
+    if weights is None:
+        args += ["--seed", str(seed)]
+    return f"{CACHE_COMMAND} {shlex.join(args)} --output-root {shlex.quote(str(output_root))}"
+
+
 def rebuild_command(root: Path, manifest: CacheManifest | None = None) -> str:
     """The CACHE_COMMAND line that writes the cache at ``root`` again from its manifest's source and settings;
     without a readable manifest, the source is left as placeholders."""
     if manifest is None:
-        source = "--repo-id <source repo id> --root <source dataset root>"
-    else:
-        m = manifest
-        args = ["--repo-id", m.source_repo_id, "--root", m.source_root, "--backbone", m.backbone,
-                "--image-size", *map(str, m.backbone_image_size)]
-        weights = m.pretrained_backbone_weights
-        args += ["--pretrained-backbone-weights", weights] if weights is not None else ["--seed", str(m.seed)]
-        source = shlex.join(args)
-    return f"{CACHE_COMMAND} {source} --output-root {shlex.quote(str(root))} --overwrite"
+        return (f"{CACHE_COMMAND} --repo-id <source repo id> --root <source dataset root> "
+                f"--output-root {shlex.quote(str(root))} --overwrite")
+    m = manifest
+    command = cache_command_line(m.source_repo_id, m.source_root, root, m.backbone, m.pretrained_backbone_weights,
+                                 m.backbone_image_size, m.seed)
+    return f"{command} --overwrite"
+
+
+def train_command_line(output_repo_id: str, output_root, manifest: CacheManifest) -> str:
+    """The ``lerobot-train`` line that trains Chronos on a cache: the backbone flags only where the cache differs from
+    ChronosConfig's defaults (none for a cache built with the command's defaults)."""
+    m = manifest
+    settings = {"vision_backbone": m.backbone, "pretrained_backbone_weights": m.pretrained_backbone_weights,
+                "backbone_image_size": tuple(m.backbone_image_size)}
+    flags = [f"--policy.{k}={_cli_value(v)}" for k, v in settings.items() if v != POLICY_DEFAULTS[k]]
+    args = ["lerobot-train", "--policy.type=chronos", *flags, f"--dataset.repo_id={output_repo_id}",
+            f"--dataset.root={output_root}", "--policy.push_to_hub=false"]
+    return shlex.join(args)
+
+
+def cache_repo_id(repo_id: str) -> str:
+    """The repo id of a cache of ``repo_id`` unless one is given."""
+    return f"{repo_id}_image_features"
+
+
+def _cli_value(value) -> str:
+    """A config value as draccus parses it from the command line."""
+    if value is None:
+        return "null"
+    return f"[{','.join(map(str, value))}]" if isinstance(value, tuple) else str(value)
 
 
 def source_fingerprint(meta) -> str:
@@ -330,15 +373,61 @@ def feature_statistics(chunks) -> tuple[Tensor, Tensor]:
     return mean.float(), std.clamp_min(FEATURE_STD_FLOOR).float()
 
 
+def estimated_feature_statistics(
+    config: ChronosConfig, dataset_meta, encoder: FrozenImageEncoder
+) -> tuple[dict[str, tuple[Tensor, Tensor]], int]:
+    """eq. feature_standardisation without a cache: mean and deviation (M, d_f) of F_t of every camera of ``config``
+    over STATISTICS_SAMPLE_FRAMES frames evenly spaced over the dataset of ``dataset_meta`` (every frame of a smaller
+    one), encoded by ``encoder`` in chunks of ``perception_chunk_size``. Nothing is drawn at random: the estimate is a
+    function of the dataset and the backbone. F_t is rounded to float16 as in the cache, so on a dataset of at most
+    STATISTICS_SAMPLE_FRAMES frames it is the cache's statistics. Returns (camera key -> (mean, std), frames read).
+
+    A dataset of fewer than STATISTICS_MIN_FRAMES frames is refused with the cache command, whose statistics are
+    exact over every frame.
+    """
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    total, repo_id, root = dataset_meta.total_frames, dataset_meta.repo_id, Path(dataset_meta.root)
+    if total < STATISTICS_MIN_FRAMES:
+        output_root = root.with_name(f"{root.name}_image_features")
+        command = cache_command_line(repo_id, root, output_root, config.vision_backbone,
+                                     config.pretrained_backbone_weights, config.backbone_image_size)
+        raise ValueError(
+            f"Chronos standardises the frozen image features with their statistics over the training frames "
+            f"(eq. feature_standardisation) and estimates them, without a feature cache, from at least "
+            f"{STATISTICS_MIN_FRAMES} frames; {repo_id} at {root} has {total}. Compute them over every frame with the "
+            f"cache: {command}, then train with --dataset.repo_id={cache_repo_id(repo_id)} "
+            f"--dataset.root={output_root}; or train without them: --policy.standardize_image_features=false."
+        )
+    count, cameras = min(total, STATISTICS_SAMPLE_FRAMES), list(config.image_features)
+    logger = logging.getLogger(__name__)
+    logger.info(
+        f"Reading {count} of {total} frames for the statistics of the frozen features of {cameras} "
+        f"(eq. feature_standardisation); {CACHE_COMMAND} computes them over every frame, once."
+    )
+    start = time.monotonic()
+    dataset = LeRobotDataset(repo_id, root=root, video_backend=video_backend())
+    # Evenly spaced global frame indices, distinct since count <= total.
+    frames = torch.linspace(0, total - 1, count, dtype=torch.float64).round().long().tolist()
+    features: dict[str, list[Tensor]] = {key: [] for key in cameras}
+    for i in range(0, count, config.perception_chunk_size):
+        items = [dataset[index] for index in frames[i : i + config.perception_chunk_size]]
+        for key in cameras:
+            features[key].append(encoder(torch.stack([item[key] for item in items])).half())  # (n, M, d_f)
+    statistics = {key: feature_statistics(chunks) for key, chunks in features.items()}
+    logger.info(f"Feature statistics estimated from {count} of {total} frames in {time.monotonic() - start:.0f} s.")
+    return statistics, count
+
+
 def build_feature_cache(
     repo_id: str,
     root: Path,
     output_root: Path,
     *,
     output_repo_id: str | None = None,
-    backbone: str = "resnet18",
-    pretrained_backbone_weights: str | None = None,
-    backbone_image_size: tuple[int, int] = (240, 320),
+    backbone: str = POLICY_DEFAULTS["vision_backbone"],
+    pretrained_backbone_weights: str | None = POLICY_DEFAULTS["pretrained_backbone_weights"],
+    backbone_image_size: tuple[int, int] = POLICY_DEFAULTS["backbone_image_size"],
     seed: int = 0,
     batch_size: int = 32,
     num_workers: int = 1,
@@ -347,9 +436,10 @@ def build_feature_cache(
 ) -> CacheManifest:
     """Compute E_img for every frame of every camera of a dataset and write the derived copy (module docstring).
 
-    ``output_root`` is written whole or not at all; an existing one is replaced only with ``overwrite`` (the refusal
-    says whether it is a cache of the same source, by ``source_fingerprint``). A random backbone
-    (``pretrained_backbone_weights=None``) is initialised from ``seed``. ``progress`` shows a progress bar.
+    The backbone, its weights and image size default to ChronosConfig's. ``output_root`` is written whole or not at
+    all; an existing one is replaced only with ``overwrite`` (the refusal says whether it is a cache of the same
+    source, by ``source_fingerprint``). A random backbone (``pretrained_backbone_weights=None``) is initialised from
+    ``seed``. ``progress`` shows a progress bar.
     """
     from lerobot.datasets.dataset_tools import remove_feature
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -366,7 +456,9 @@ def build_feature_cache(
         raise ValueError("The cache is a derived copy of the dataset: choose an --output-root other than --root.")
     with torch.random.fork_rng():
         torch.manual_seed(seed)
-        encoder = FrozenImageEncoder(backbone, pretrained_backbone_weights, backbone_image_size)
+        encoder = FrozenImageEncoder(
+            backbone, pretrained_backbone_weights, backbone_image_size, weights_flag="--pretrained-backbone-weights"
+        )
 
     total = source.meta.total_frames
     features = {key: torch.empty(total, *encoder.feature_shape, dtype=torch.float16) for key in cameras}
@@ -403,7 +495,7 @@ def build_feature_cache(
     )
     with staged_directory(output_root, overwrite) as staging:
         with lerobot_fallback_unlogged():  # the copy it opens takes no video_backend (it has no videos)
-            remove_feature(source, cameras, output_dir=staging, repo_id=output_repo_id or f"{repo_id}_image_features")
+            remove_feature(source, cameras, output_dir=staging, repo_id=output_repo_id or cache_repo_id(repo_id))
         cache_dir = staging / CACHE_DIR
         cache_dir.mkdir()
         for key in cameras:
@@ -459,12 +551,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--output-repo-id", default=None, help="repo id of the copy (default: <repo-id>_image_features)"
     )
-    parser.add_argument("--backbone", default="resnet18", choices=sorted(BACKBONE_FEATURE_DIMS))
+    parser.add_argument("--backbone", default=POLICY_DEFAULTS["vision_backbone"], choices=sorted(BACKBONE_FEATURE_DIMS),
+                        help="default: ChronosConfig's, %(default)s")
     parser.add_argument(
-        "--pretrained-backbone-weights", default=None,
-        help="'DEFAULT' for the backbone's pretrained weights (needs them downloaded); omit for a random init",
+        "--pretrained-backbone-weights", default=POLICY_DEFAULTS["pretrained_backbone_weights"],
+        type=lambda value: None if value == "null" else value,
+        help="'DEFAULT' for the backbone's pretrained weights (downloaded, or from the local torch/timm cache), null "
+        "for a random frozen initialisation from --seed (default: ChronosConfig's, %(default)s)",
     )
-    parser.add_argument("--image-size", type=int, nargs=2, default=(240, 320), metavar=("H", "W"))
+    parser.add_argument("--image-size", type=int, nargs=2, default=POLICY_DEFAULTS["backbone_image_size"],
+                        metavar=("H", "W"), help="default: ChronosConfig's, %(default)s")
     parser.add_argument("--seed", type=int, default=0, help="seed of a random backbone initialisation")
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--num-workers", type=int, default=1)
@@ -481,8 +577,10 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     size = "x".join(map(str, manifest.backbone_image_size))
     weights = manifest.pretrained_backbone_weights or "random"
+    output_repo_id = args.output_repo_id or cache_repo_id(args.repo_id)
     print(
         f"cached {manifest.total_frames} frames of {list(manifest.cameras)} with {manifest.backbone} "
-        f"({weights} weights, {size}) into {args.output_root}; train with --dataset.root={args.output_root}"
+        f"({weights} weights, {size}) into {args.output_root}; train with:\n"
+        f"{train_command_line(output_repo_id, args.output_root, manifest)}"
     )
     return 0

@@ -39,7 +39,7 @@ from torch import Tensor, nn
 from lerobot_chronos.bridge import AccelerationField, integrate_bridge, noisy_bridge_state, target_acceleration
 from lerobot_chronos.configuration_chronos import OBS_POINT_CLOUD, ChronosConfig
 from lerobot_chronos.denoising import ChunkDenoiser, DiffusionHead, FlowMatchingHead
-from lerobot_chronos.feature_cache import CACHE_COMMAND, FeatureCache
+from lerobot_chronos.feature_cache import CACHE_COMMAND, FeatureCache, estimated_feature_statistics
 from lerobot_chronos.hub_card import model_card
 from lerobot_chronos.imle import ChunkGenerator, nearest_candidate, sample_candidates
 from lerobot_chronos.latent import LatentState, init_latent, latent_ar2_step
@@ -308,8 +308,11 @@ class ChronosPolicy(PreTrainedPolicy):
 
     Trained on a feature-cache dataset (feature_cache.py), the policy declares the cached cameras as its VISUAL
     inputs, takes its frozen backbone from the cache and reads F_t from it; deployed, it encodes raw images.
-    ``backbone_from_checkpoint`` (set by ``from_pretrained``) skips downloading pretrained backbone weights that
-    the checkpoint holds anyway.
+    The statistics of eq. feature_standardisation are buffers of the checkpoint, computed when the policy is created:
+    over every cached frame, or, on a camera dataset without a cache (``dataset_meta`` from LeRobot's make_policy),
+    estimated from a fixed sample of its frames (``feature_cache.estimated_feature_statistics``).
+    ``backbone_from_checkpoint`` (set by ``from_pretrained``, which also serves ``lerobot-train --resume``) skips
+    downloading pretrained backbone weights and estimating statistics that the checkpoint holds anyway.
     """
 
     config_class = ChronosConfig
@@ -329,6 +332,7 @@ class ChronosPolicy(PreTrainedPolicy):
         weights_supplied = backbone_from_checkpoint or self.feature_cache is not None
         backbone_weights = None if weights_supplied else config.pretrained_backbone_weights
         self.model = ChronosModel(config, backbone_weights=backbone_weights)
+        estimate = config.standardize_image_features and bool(config.image_features) and dataset_meta is not None
         if self.feature_cache is not None:
             self.feature_cache.load_backbone(self.model.tokenizer.backbone)
             if config.standardize_image_features:  # eq. feature_standardisation, over every cached frame
@@ -336,6 +340,12 @@ class ChronosPolicy(PreTrainedPolicy):
                     mean, std = self.feature_cache.feature_statistics(key)
                     adapter = self.model.tokenizer.image_adapter(key)
                     adapter.set_feature_statistics(mean, std, self.feature_cache.manifest.total_frames)
+        elif estimate and not backbone_from_checkpoint:
+            # eq. feature_standardisation over a fixed sample of the frames; a checkpoint (from_pretrained, and so
+            # lerobot-train --resume) loads its own after __init__
+            statistics, frames = estimated_feature_statistics(config, dataset_meta, self.model.tokenizer.backbone)
+            for key, (mean, std) in statistics.items():
+                self.model.tokenizer.image_adapter(key).set_feature_statistics(mean, std, frames)
         self.training_noise = TrainingNoise()  # after the model: its seed draw leaves the initial weights unchanged
         self.reset()
 
@@ -370,9 +380,10 @@ class ChronosPolicy(PreTrainedPolicy):
             if unset:
                 raise ValueError(
                     f"Chronos standardises the frozen features of {unset} with their statistics over the training "
-                    f"frames (eq. feature_standardisation), which come from the feature cache: build it with "
-                    f"{CACHE_COMMAND} and train with --dataset.root=<the cache>, or train on raw images without "
-                    "them: --policy.standardize_image_features=false."
+                    f"frames (eq. feature_standardisation), computed when the policy is created on its dataset: "
+                    f"ChronosPolicy(config, dataset_meta=<the dataset's LeRobotDatasetMetadata>), as lerobot-train "
+                    f"does, from a sample of its frames, or from its feature cache ({CACHE_COMMAND}) over every frame; "
+                    "or train without them: standardize_image_features=False."
                 )
         observations, actions, valid = episodes_from_windows(batch, keys, self.config.max_episode_length)
         chunks = action_chunks(actions, valid, self.config.chunk_size)

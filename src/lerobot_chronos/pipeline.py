@@ -76,10 +76,11 @@ def record_command(
 
 
 def cache_command(repo_id: str, root: Path, out: Path) -> list[str]:
-    """``lerobot-chronos-cache-features``: the frozen backbone's features of every frame (random init, the policy's
-    default input size), written as a derived copy of the dataset at ``out``."""
+    """``lerobot-chronos-cache-features``: the frozen backbone's features of every frame, written as a derived copy of
+    the dataset at ``out``; a random initialisation (nothing pretrained can be downloaded here), the policy's default
+    backbone and input size. The policy is trained with ``pretrained_backbone_weights=null`` to match."""
     return [str(BIN / "lerobot-chronos-cache-features"), "--repo-id", repo_id, "--root", str(root),
-            "--output-root", str(out)]
+            "--pretrained-backbone-weights", "null", "--output-root", str(out)]
 
 
 def train_command(policy_type: str, policy_flags: dict, repo_id: str, root: Path, out: Path, steps: int,

@@ -79,20 +79,27 @@ class FrozenImageEncoder(nn.Module):
         weights: pretrained weights (``"DEFAULT"``, or a torchvision enum name for the ResNet), None for random
             initialisation.
         image_size: (h, w) the images are resized to before the trunk.
+        weights_flag: the command-line flag of ``weights`` that the refusal of unloadable weights names.
     """
 
-    def __init__(self, name: str, weights: str | None, image_size: tuple[int, int]):
+    def __init__(
+        self,
+        name: str,
+        weights: str | None,
+        image_size: tuple[int, int],
+        weights_flag: str = "--policy.pretrained_backbone_weights",
+    ):
         super().__init__()
         self.name = name
         self.image_size = tuple(image_size)
         self.feature_shape = backbone_feature_shape(name, self.image_size)
         try:
             self.trunk = _build_trunk(name, weights, self.image_size)
-        except OSError as error:  # no network and no cached copy of the weights
+        except OSError as error:  # no network and no cached copy of the weights; the download's traceback is dropped
             raise RuntimeError(
-                f"Could not load the pretrained weights {weights!r} of the {name} backbone ({error}). Without network "
-                "access, train with random frozen features: --policy.pretrained_backbone_weights=null."
-            ) from error
+                f"Could not load the pretrained weights {weights!r} of the {name} backbone ({error}): no network "
+                f"access and no local copy. Use a random frozen initialisation instead: {weights_flag}=null."
+            ) from None
         self.trunk.requires_grad_(False)
         self.trunk.eval()
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
