@@ -60,3 +60,15 @@ def run_command(cmd: list[str], timeout: int = 300) -> str:
     result = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, env=env, timeout=timeout)
     assert result.returncode == 0, result.stderr[-4000:]
     return result.stdout + result.stderr
+
+
+def assert_deployment_equals_parallel_pass(policy, obs: dict, keys: list[str], y: torch.Tensor, steps: int) -> None:
+    """Step the policy's deployment path (``_observe``, one token per control step, from ``reset()``) over the first
+    ``steps`` frames of ``obs`` and compare x_t and y_t with the training pass's tokens and the given y (B, T, d)."""
+    with torch.no_grad():
+        x = policy.model.tokenizer(obs)
+    policy.reset()
+    for t in range(steps):
+        x_t, y_t = policy._observe({k: obs[k][:, t] for k in keys})
+        torch.testing.assert_close(x_t, x[:, t], rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(y_t, y[:, t], rtol=1e-4, atol=1e-4)

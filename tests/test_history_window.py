@@ -9,7 +9,7 @@ import torch
 
 from lerobot_chronos.configuration_chronos import ChronosConfig
 from lerobot_chronos.modeling_chronos import ChronosPolicy, episodes_from_windows
-from tests.helpers import config_for, episode_dataset, first_frames_batch
+from tests.helpers import assert_deployment_equals_parallel_pass, config_for, episode_dataset, first_frames_batch
 
 K, S = 3, 2  # frames, stride: the window spans (K-1)S + 1 = 5 steps
 
@@ -72,13 +72,8 @@ def test_step_by_step_deployment_equals_the_parallel_pass(window_policy_and_data
     policy, dataset = window_policy_and_dataset
     keys, obs, _ = _observations(policy, dataset, [0, 4])
     with torch.no_grad():
-        x = policy.model.tokenizer(obs)
-        y = policy.model.context(x)
-    policy.reset()
-    for t in range(12):
-        x_t, y_t = policy._observe({k: obs[k][:, t] for k in keys})
-        torch.testing.assert_close(x_t, x[:, t], rtol=1e-5, atol=1e-5)
-        torch.testing.assert_close(y_t, y[:, t], rtol=1e-4, atol=1e-4)
+        y = policy.model.context(policy.model.tokenizer(obs))
+    assert_deployment_equals_parallel_pass(policy, obs, keys, y, steps=12)
     assert len(policy._window) == (K - 1) * S + 1 and policy.ssm_state is None
     policy.reset()
     assert not policy._window

@@ -8,7 +8,7 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
 from lerobot_chronos.modeling_chronos import ChronosPolicy, action_chunks, episodes_from_windows
 from lerobot_chronos.training_noise import TrainingDraws
-from tests.helpers import config_for, episode_dataset, first_frames_batch
+from tests.helpers import assert_deployment_equals_parallel_pass, config_for, episode_dataset, first_frames_batch
 
 
 @pytest.fixture()
@@ -164,13 +164,8 @@ def test_step_by_step_deployment_equals_the_parallel_pass(policy_and_dataset):
     keys = list(policy.config.input_features)
     obs, _, _ = episodes_from_windows(batch, keys, 24)
     with torch.no_grad():
-        x = policy.model.tokenizer(obs)
-        y = policy.model.ssm(x)
-    policy.reset()
-    for t in range(12):
-        x_t, y_t = policy._observe({k: obs[k][:, t] for k in keys})
-        torch.testing.assert_close(x_t, x[:, t], rtol=1e-5, atol=1e-5)
-        torch.testing.assert_close(y_t, y[:, t], rtol=1e-4, atol=1e-4)
+        y = policy.model.ssm(policy.model.tokenizer(obs))
+    assert_deployment_equals_parallel_pass(policy, obs, keys, y, steps=12)
 
 
 def test_last_step_holds_the_token_and_context_of_the_latest_control_step(policy_and_dataset):
