@@ -10,7 +10,9 @@ failure (wrong choice) from an execution failure (right choice, task not complet
 
     .venv/bin/python -m benchmarks.memory_choices --task put_back --policy PATH --seeds 1000 1019
 
-PATH is any LeRobot policy checkpoint (Chronos, ACT, Diffusion, ...) trained on the task's state observations.
+PATH is any LeRobot policy checkpoint (Chronos, ACT, Diffusion, ...) trained on the task's state observations, or
+on its top camera (the env then renders it as the hub-format recording does; the choices are read from the object
+poses, which such a policy does not read).
 Episode ``seed`` uses the scene of ``reset(seed=seed)`` and ``torch.manual_seed(seed)``, so a run repeats exactly.
 """
 
@@ -22,7 +24,7 @@ import numpy as np
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
-from benchmarks.rollouts import TASKS, run_episode
+from benchmarks.rollouts import TASKS, policy_cameras, run_episode
 from lerobot_chronos.sim.hidden_goal_maze.env import GOAL_NAMES
 from lerobot_chronos.sim.memory_tasks import PUT_BACK_PADS, SWAP_PADS, nearest_pad, stands_on
 
@@ -70,7 +72,7 @@ def maze_chosen(env: gym.Env, observations: list[dict]) -> list[str]:
     return [] if arm is None else [GOAL_NAMES[arm]]
 
 
-CHOSEN = {"put_back": put_back_chosen, "swap": swap_chosen, "hidden_goal_maze": maze_chosen}  # the choices made
+CHOSEN = {"put_back": put_back_chosen, "put_back_long": put_back_chosen, "swap": swap_chosen, "hidden_goal_maze": maze_chosen}  # the choices made
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -83,7 +85,7 @@ def main(argv: list[str] | None = None) -> None:
     policy.eval()
     pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
     task, chosen_by = TASKS[args.task], CHOSEN[args.task]
-    env = task.make_env()
+    env = task.make_env(policy_cameras(policy.config))
     outcomes = Counter()
     for seed in range(args.seeds[0], args.seeds[1] + 1):
         observations, success = run_episode(policy, pre, post, env, seed)

@@ -1,8 +1,9 @@
 """Can the remembered choice be read from the state token x_t, or only from the history context y_t, at
 aliased moments? The quantitative companion of benchmarks.representation_figure.
 
-Rolls out a trained state-only Chronos policy on many seeds, records x_t, y_t and the raw observation o_t
-at every step, and labels each step with what the episode must remember (put_back: the pad of origin;
+Rolls out a trained Chronos policy on many seeds, records x_t, y_t and the raw observation o_t (the joints and
+the object poses; a policy trained from the camera reads the camera instead, rendered as its recording was) at
+every step, and labels each step with what the episode must remember (put_back: the pad of origin;
 swap: the pad red started on; hidden_goal_maze: the goal arm). A step is aliased when some step of an
 episode with another label has an observation within ALIASED (1 cm / 0.01 rad) in every coordinate. On
 the aliased steps, a linear probe (ridge regression, fitted on even seeds and scored on odd seeds and vice
@@ -23,7 +24,7 @@ import numpy as np
 import torch
 from lerobot.policies.factory import make_pre_post_processors
 
-from benchmarks.rollouts import ALIASED, TASKS, record_episode
+from benchmarks.rollouts import ALIASED, TASKS, policy_cameras, record_episode
 from lerobot_chronos.modeling_chronos import ChronosPolicy
 
 RIDGE = 1.0  # ridge penalty of the probe, on standardised features
@@ -75,11 +76,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seeds", type=int, nargs=2, default=[1000, 1029], help="first and last seed")
     args = parser.parse_args(argv)
     policy = ChronosPolicy.from_pretrained(args.policy)
-    if policy.config.image_features:
-        raise SystemExit("This probe rolls out state-only policies.")
     pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
     task = TASKS[args.task]
-    env = task.make_env()
+    env = task.make_env(policy_cameras(policy.config))
     xs, ys, observations, labels, episodes, times = [], [], [], [], [], []
     for seed in range(args.seeds[0], args.seeds[1] + 1):
         x, y, o = record_episode(policy, pre, post, env, seed)

@@ -4,8 +4,8 @@ block layout, the maze's goal arm; the seed's offsets and start noise are shared
 principal component of the state token x_t and of the history context y_t over time. Where the two
 episodes look alike (aliased moments), x_t cannot tell them apart; if memory works, y_t still can.
 
-    .venv/bin/python -m benchmarks.representation_figure --policy PATH --task put_back --seed 1000 --variants 0 1 \
-        --out benchmarks/results/representation_put_back.png
+    .venv/bin/python -m benchmarks.representation_figure --policy PATH --task hidden_goal_maze --seed 1000 \
+        --variants 0 2 --out benchmarks/results/representation_hidden_goal_maze.png
 
 The PCA is fitted on the tokens of both episodes together (one basis per signal). The first component
 mostly follows the task's phase, which both episodes share; so a third panel shows the distance between the
@@ -25,7 +25,7 @@ from lerobot.policies.factory import make_pre_post_processors
 from benchmarks.rollouts import ALIASED, TASKS, record_episode
 from lerobot_chronos.modeling_chronos import ChronosPolicy
 
-RESET_OPTION = {"put_back": "variant", "swap": "variant", "hidden_goal_maze": "goal"}  # reset option naming it
+RESET_OPTION = {"put_back": "variant", "put_back_long": "variant", "swap": "variant", "hidden_goal_maze": "goal"}  # reset option naming it
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> None:
     if policy.config.image_features:
         raise SystemExit("This figure script rolls out state-only policies.")
     pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
-    env = TASKS[args.task].make_env()  # capped at the task's episode length, as lerobot-eval runs it
+    env = TASKS[args.task].make_env([])  # capped at the task's episode length, as lerobot-eval runs it
     option = RESET_OPTION[args.task]
     (xa, ya, oa), (xb, yb, ob) = (record_episode(policy, pre, post, env, args.seed, {option: v}) for v in args.variants)
     env.close()

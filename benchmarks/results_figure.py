@@ -17,7 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
-CHANCE = {"put_back": 1 / 3, "swap": 1 / 2, "hidden_goal_maze": 1 / 3}
+CHANCE = {"put_back": 1 / 3, "put_back_long": 1 / 3, "swap": 1 / 2, "hidden_goal_maze": 1 / 3}
 # (panel, task, bar label, result file stems pooled into the bar)
 HEADLINE = [
     ("state", "transfer_cube", "Chronos", ["transfer_cube_chronos_1000steps"]),
@@ -27,13 +27,6 @@ HEADLINE = [
                                                  "insertion_chronos-seed2_3000steps"]),
     ("state", "insertion", "ACT", ["insertion_act_1000steps"]),
     ("state", "insertion", "Diffusion", ["insertion_diffusion_1000steps"]),
-    ("state", "put_back", "Chronos", ["put_back_chronos_5000steps"]),
-    ("state", "put_back", "Chronos without history", ["put_back_chronos-markovian_5000steps"]),
-    ("state", "put_back", "ACT", ["put_back_act_1000steps"]),
-    ("state", "put_back", "Diffusion", ["put_back_diffusion_2000steps"]),
-    ("state", "swap", "Chronos", ["swap_chronos_4000steps"]),
-    ("state", "swap", "ACT", ["swap_act_1000steps"]),
-    ("state", "swap", "Diffusion", ["swap_diffusion_3000steps"]),
     ("state", "hidden_goal_maze", "Chronos (K = 1)", ["hidden_goal_maze_chronos-k1_15000steps"]),
     ("state", "hidden_goal_maze", "ACT", ["hidden_goal_maze_act_1000steps"]),
     ("state", "hidden_goal_maze", "Diffusion", ["hidden_goal_maze_diffusion_2000steps"]),

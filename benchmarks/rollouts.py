@@ -10,31 +10,49 @@ import gymnasium as gym
 import numpy as np
 import torch
 from lerobot.envs.utils import preprocess_observation
+from lerobot.utils.constants import OBS_IMAGES
 
 from lerobot_chronos.modeling_chronos import ChronosPolicy
 from lerobot_chronos.sim.env_configs import GYM_ID, HIDDEN_GOAL_MAZE_GYM_ID
 from lerobot_chronos.sim.hidden_goal_maze.env import GOAL_NAMES
-from lerobot_chronos.sim.memory_tasks import PUT_BACK, SWAP, put_back_origin, put_back_poses, swap_layout, swap_poses
+from lerobot_chronos.sim.memory_tasks import PUT_BACK, PUT_BACK_LONG, SWAP, put_back_origin, put_back_poses, swap_layout, swap_poses
 
 ALIASED = 0.01  # largest coordinate difference (m or rad) between two observations called aliased
 
 
 class MemoryTask(NamedTuple):
-    make_env: Callable[[], gym.Env]
+    make_env: Callable[[list[str]], gym.Env]  # cameras -> env, each camera at the recorder's 240x320
     remembered: Callable[[gym.Env, int], str]  # what episode `seed` must remember, after env.reset(seed)
+
+
+def policy_cameras(config) -> list[str]:
+    """The cameras a policy reads (``observation.images.<camera>``), to render in its env."""
+    return [key.removeprefix(f"{OBS_IMAGES}.") for key in config.image_features]
+
+
+def aloha_env(task, cameras: list[str]) -> gym.Env:
+    """The memory task's env as lerobot-eval runs it; with ``cameras``, rendered as a hub-format recording of the task
+    (240x320, fast quality). The object poses are observed either way (the choices are read from them); a policy
+    trained without them does not read them."""
+    size = {"observation_height": 240, "observation_width": 320} if cameras else {}
+    return gym.make(GYM_ID, task=task.name, max_episode_steps=task.episode_length, cameras=list(cameras), **size)
 
 
 TASKS = {
     "put_back": MemoryTask(
-        lambda: gym.make(GYM_ID, task="put_back", max_episode_steps=PUT_BACK.episode_length),
+        lambda cameras: aloha_env(PUT_BACK, cameras),
+        lambda env, seed: put_back_origin(put_back_poses(seed)),
+    ),
+    "put_back_long": MemoryTask(
+        lambda cameras: aloha_env(PUT_BACK_LONG, cameras),
         lambda env, seed: put_back_origin(put_back_poses(seed)),
     ),
     "swap": MemoryTask(
-        lambda: gym.make(GYM_ID, task="swap", max_episode_steps=SWAP.episode_length),
+        lambda cameras: aloha_env(SWAP, cameras),
         lambda env, seed: swap_layout(swap_poses(seed))[0],
     ),
     "hidden_goal_maze": MemoryTask(
-        lambda: gym.make(HIDDEN_GOAL_MAZE_GYM_ID),
+        lambda cameras: gym.make(HIDDEN_GOAL_MAZE_GYM_ID, cameras=list(cameras)),
         lambda env, seed: GOAL_NAMES[env.unwrapped.goal_arm],
     ),
 }
@@ -66,7 +84,7 @@ def run_episode(policy, pre, post, env: gym.Env, seed: int, options: dict | None
 def record_episode(policy: ChronosPolicy, pre, post, env: gym.Env, seed: int,
                    options: dict | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(x_t, y_t, raw observation o_t = [joint positions, environment state]) at every control step of one
-    ``run_episode`` of a state-only Chronos policy, each (T, d)."""
+    ``run_episode`` of a Chronos policy, each (T, d)."""
     tokens, contexts = [], []
 
     def record() -> None:

@@ -1,5 +1,5 @@
 """Chronos beside LeRobot's ACT and Diffusion Policy on the same scripted demonstrations: the paper's ALOHA
-precision tasks (transfer_cube, insertion) and this package's memory tasks (put_back, swap,
+precision tasks (transfer_cube, insertion) and this package's memory tasks (put_back, put_back_long, swap,
 hidden_goal_maze), state only (observation.state + observation.environment_state), trained with
 lerobot-train and evaluated with lerobot-eval. One (task, policy) pair per call so that long runs can be
 split; each writes benchmarks/results/<task>_<policy>_<steps>steps.json, and --table prints the markdown
@@ -18,7 +18,9 @@ table of all results.
 (top camera as AV1 video at 480x640 with gym-aloha's stock rendering, the joints, no object poses), Chronos
 trained on the frozen-feature cache of that recording (lerobot-chronos-cache-features; its one-time cost is
 reported), ACT on the video itself, both backbones randomly initialised (offline: nothing pretrained), and both
-evaluated from pixels on LeRobot's stock gym-aloha env (--env.type=aloha). Rows are named <policy>-top.
+evaluated from pixels on LeRobot's stock gym-aloha env (--env.type=aloha). Rows are named <policy>-top. On the
+memory tasks (put_back, put_back_long, swap; Chronos only) the same, but rendered at 240x320 (the size Chronos's
+encoder reads) and evaluated on this package's env with the top camera and no object poses.
 
 --head-loss-steps M trains Chronos with the action head's losses taken at M random valid steps per episode instead
 of every step (ChronosConfig.head_loss_steps; rows chronos-h<M>), the SSM still over the whole episode.
@@ -95,6 +97,9 @@ from lerobot_chronos.presets import ALOHA_ABLATIONS, CPU_PRESET
 from lerobot_chronos.sim.env_configs import CHANCE_LEVELS
 
 RESULTS = Path(__file__).parent / "results"
+# Memory tasks trained from the camera: hub-format recordings (240x320 video, joints, no object poses), evaluated on
+# --env.type=chronos_aloha with the same camera and no object poses.
+CAMERA_MEMORY_TASKS = ("put_back", "put_back_long", "swap")
 ENV_NORMALIZATION = '{"VISUAL": "MEAN_STD", "STATE": "MEAN_STD", "ENV": "MEAN_STD", "ACTION": "MEAN_STD"}'
 POLICIES = {
     "chronos": ({**CPU_PRESET}, 2),
@@ -186,6 +191,7 @@ def run(args: argparse.Namespace) -> dict:
     task, policy, episodes, steps, work, cameras = args.task, args.policy, args.episodes, args.steps, args.work, args.cameras
     eval_episodes, eval_seed, resume, extend = args.eval_episodes, args.eval_seed, args.resume, args.extend
     suffix = "".join(f"_{c}" for c in cameras)
+    stock = bool(cameras) and task in STOCK_ALOHA_TASKS  # evaluated on LeRobot's gym-aloha env, rendered as it does
     data, repo_id = work / f"data_{task}_{episodes}{suffix}", f"local/{task}_scripted{suffix}"
     name = run_name(args)
     train_dir, train_log = work / f"train_{task}_{name}", work / f"train_{task}_{name}_{steps}steps.log"
@@ -195,7 +201,7 @@ def run(args: argparse.Namespace) -> dict:
     record_seconds = cache_seconds = None
     if not (data / "meta" / "info.json").exists():
         record = record_command(task, data, repo_id, episodes, list(cameras), hub_format=bool(cameras),
-                                stock_render=bool(cameras))
+                                stock_render=stock)
         record_seconds = run_stage("record", record, work / f"record_{task}{suffix}.log")
     flags, batch_size = POLICIES[policy]
     if cameras:  # random backbones for both (Chronos freezes its, ACT trains its): nothing pretrained can be downloaded here
@@ -254,10 +260,15 @@ def run(args: argparse.Namespace) -> dict:
     train_seconds = clock.seconds(saved_checkpoints(train_dir))
 
     observations = "observation.state + observation.environment_state"
-    if cameras:
+    if stock:
         observations = (" + ".join(f"observation.images.{c}" for c in cameras)
                         + " (480x640 AV1 video, gym-aloha's stock rendering) + observation.state; evaluated on "
                         + f"--env.type=aloha --env.task={STOCK_ALOHA_TASKS[task]}")
+    elif cameras:
+        observations = (" + ".join(f"observation.images.{c}" for c in cameras)
+                        + " (240x320 AV1 video, fast rendering) + observation.state; evaluated on "
+                        + f"--env.type=chronos_aloha --env.task={task} --env.cameras=[{','.join(cameras)}] "
+                        + "--env.environment_state=false")
     row = {
         "task": task,
         "policy": name,
@@ -279,8 +290,9 @@ def run(args: argparse.Namespace) -> dict:
         out = eval_dir if step == steps else work / f"eval_{task}_{name}_{step}of{steps}steps"
         if out.exists():
             shutil.rmtree(out)
-        command = eval_command(saved_checkpoints(train_dir)[step] / "pretrained_model", task, [], out, eval_episodes,
-                               10, eval_seed, stock_env=bool(cameras))
+        command = eval_command(saved_checkpoints(train_dir)[step] / "pretrained_model", task,
+                               [] if stock else list(cameras), out, eval_episodes, 10, eval_seed, stock_env=stock,
+                               environment_state=not cameras)
         if args.eval_bridge_steps is not None:
             command.append(f"--policy.bridge_steps={args.eval_bridge_steps}")
         if args.smoothness:  # lerobot-eval's rollouts with the same seeds, the executed actions kept
@@ -406,7 +418,7 @@ def table() -> str:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--task", choices=["transfer_cube", "insertion", "put_back", "swap", "hidden_goal_maze"])
+    parser.add_argument("--task", choices=["transfer_cube", "insertion", "put_back", "put_back_long", "swap", "hidden_goal_maze"])
     parser.add_argument("--policy", choices=sorted(POLICIES))
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--steps", type=int, default=1000)
@@ -440,7 +452,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--eval-bridge-steps", type=int,
                         help="Chronos only: evaluate the finished run with --policy.bridge_steps=N (row -bridge<N>)")
     parser.add_argument("--cameras", nargs="+", choices=["top"], default=[],
-                        help="from pixels on LeRobot's camera setting (transfer_cube and insertion; chronos and act)")
+                        help="from pixels on LeRobot's camera setting (transfer_cube and insertion: chronos and act; "
+                             f"{', '.join(CAMERA_MEMORY_TASKS)}: chronos)")
     parser.add_argument("--table", action="store_true", help="print the table of committed results and exit")
     parser.add_argument("--ablation-tables", action="store_true",
                         help="print the ablation table and the bridge-steps table of --task at --steps and exit")
@@ -473,8 +486,10 @@ def main(argv: list[str] | None = None) -> None:
                           markovian=args.markovian, max_episode_length=episode_length(args.task), device="cpu")
         except ValueError as error:
             parser.error(f"--window-frames {args.window_frames} --window-stride {args.window_stride}: {error}")
-    if args.cameras and (args.task not in STOCK_ALOHA_TASKS or args.policy not in ("chronos", "act")):
-        parser.error(f"--cameras runs {sorted(STOCK_ALOHA_TASKS)} with --policy chronos or act")
+    if args.cameras and not ((args.task in STOCK_ALOHA_TASKS and args.policy in ("chronos", "act"))
+                             or (args.task in CAMERA_MEMORY_TASKS and args.policy == "chronos")):
+        parser.error(f"--cameras runs {sorted(STOCK_ALOHA_TASKS)} with --policy chronos or act, and "
+                     f"{', '.join(CAMERA_MEMORY_TASKS)} with --policy chronos")
     if args.resume and args.extend:
         parser.error("--resume continues a run at its own --steps, --extend trains on past them: one or the other")
     if args.save_every is not None and not 0 < args.save_every <= args.steps:

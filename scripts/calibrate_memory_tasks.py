@@ -7,7 +7,7 @@ blocks land against the plan; ``calibrate`` offsets the expert's commands by tho
 fixed-point rounds. Run it after changing a memory task's pads, timing or scenes, and paste the
 printed entries into ``CORRECTIONS``::
 
-    .venv/bin/python scripts/calibrate_memory_tasks.py --task put_back   # about a minute per task
+    .venv/bin/python scripts/calibrate_memory_tasks.py --task put_back   # about 15 minutes per task on one core
     .venv/bin/python scripts/calibrate_memory_tasks.py --task swap
 
 It starts from the current ``CORRECTIONS``, so on an unchanged task it reproduces them.
@@ -102,8 +102,11 @@ def replay_errors(task: AlohaTask, seeds: Sequence[int]) -> ReplayErrors:
     )
 
 
+SEEDS = tuple(range(16))  # per start layout: the landings' means to about 0.2 mm (their spread is 0.2-0.7 mm)
+
+
 def calibrate(
-    name: str, corrections: Corrections, seeds: Sequence[int] = (0, 1), pick_rounds: int = 3, place_rounds: int = 4
+    name: str, corrections: Corrections, seeds: Sequence[int] = SEEDS, pick_rounds: int = 3, place_rounds: int = 4
 ) -> Corrections:
     """Fit ``Corrections`` for task ``name`` by fixed-point rounds, starting from ``corrections``.
 
@@ -128,7 +131,7 @@ def calibrate(
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", required=True, choices=sorted(SPECS))
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="seeds replayed per round (default: 0 1)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS), help="seeds replayed per round (default: 0-15)")
     args = parser.parse_args(argv)
     fitted = calibrate(args.task, CORRECTIONS, args.seeds)
     sources = {move.source for move in _moves(args.task)}

@@ -136,13 +136,55 @@ def test_record_episode_keeps_the_token_and_context_of_every_control_step(thread
     assert abs(x[1:] - x[:-1]).max() > 0 and abs(y - x).max() > 0
 
 
-@pytest.mark.parametrize(("task", "policy"), [("put_back", "chronos"), ("transfer_cube", "diffusion")])
+@pytest.mark.parametrize(
+    ("task", "policy"), [("put_back", "act"), ("hidden_goal_maze", "chronos"), ("transfer_cube", "diffusion")]
+)
 def test_task_success_from_pixels_is_refused_where_it_has_no_stock_env_or_policy(task, policy, capsys):
     from benchmarks import task_success
 
     with pytest.raises(SystemExit) as done:
         task_success.main(["--task", task, "--policy", policy, "--cameras", "top"])
-    assert done.value.code == 2 and "--cameras runs ['insertion', 'transfer_cube']" in capsys.readouterr().err
+    message = ("--cameras runs ['insertion', 'transfer_cube'] with --policy chronos or act, and put_back, "
+               "put_back_long, swap with --policy chronos")
+    assert done.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_task_success_trains_a_memory_task_from_the_camera_on_its_feature_cache(tmp_path, monkeypatch):
+    """--task put_back_long --cameras top: a hub-format recording at 240x320 (video, no object poses), its feature
+    cache, lerobot-train on the cache, lerobot-eval on chronos_aloha with the top camera and no object poses."""
+    from benchmarks import task_success
+
+    work, stages = tmp_path / "work", []
+
+    def run_stage(stage, command, log):
+        stages.append((stage, command))
+        if stage in ("record", "cache"):
+            root = Path(command[command.index("--root" if stage == "record" else "--output-root") + 1])
+            (root / "meta").mkdir(parents=True)
+            (root / "meta" / "info.json").write_text("{}")
+        if stage == "train":
+            _checkpoint(Path(next(a for a in command if a.startswith("--output_dir=")).split("=", 1)[1]), 10, 1.0)
+        return 1.0
+
+    monkeypatch.setattr(task_success, "RESULTS", tmp_path / "results")
+    monkeypatch.setattr(task_success, "run_stage", run_stage)
+    monkeypatch.setattr(task_success, "success_rate", lambda out: 50.0)
+    task_success.main(["--task", "put_back_long", "--policy", "chronos", "--cameras", "top", "--steps", "10",
+                       "--window-frames", "6", "--work", str(work)])
+    commands = dict(stages)
+    assert list(commands) == ["record", "cache", "train", "eval"]
+    record = commands["record"]
+    assert record[record.index("--image-size") + 1 :][:2] == ["240", "320"] and "stock" not in record
+    assert record[-2:] == ["--video", "--no-environment-state"]
+    train = commands["train"]
+    assert f"--dataset.root={work / 'cache_put_back_long_50_top'}" in train
+    assert "--policy.max_episode_length=570" in train and "--policy.history_window_frames=6" in train
+    evaluation = commands["eval"]
+    for flag in ["--env.type=chronos_aloha", "--env.task=put_back_long", "--env.cameras=[top]",
+                 "--env.environment_state=false", "--env.observation_height=240", "--env.observation_width=320"]:
+        assert flag in evaluation
+    row = json.loads((tmp_path / "results" / "put_back_long_chronos-window6x50-top_10steps.json").read_text())
+    assert row["policy"] == "chronos-window6x50-top" and "--env.environment_state=false" in row["observations"]
 
 
 def _checkpoint(train_dir: Path, step: int, saved_at: float) -> Path:

@@ -26,11 +26,22 @@ from lerobot_chronos.sim.env_configs import GYM_ID, ChronosAlohaEnvConfig, Chron
 from lerobot_chronos.sim.hidden_goal_maze import env as hidden_goal_maze
 from lerobot_chronos.sim.hidden_goal_maze import record as hidden_goal_maze_record
 from lerobot_chronos.sim.hidden_goal_maze.expert import expert_episode
-from lerobot_chronos.sim.memory_tasks import PUT_BACK, PUT_BACK_PADS, SWAP, SWAP_PADS, home_frames, with_variant
+from lerobot_chronos.configuration_chronos import ChronosConfig
+from lerobot_chronos.sim.memory_tasks import (
+    PUT_BACK,
+    PUT_BACK_LONG,
+    PUT_BACK_PADS,
+    SWAP,
+    SWAP_PADS,
+    home_frames,
+    with_variant,
+)
 
 SEED = 0
-OBS_ATOL = 0.01  # rad / m (swap); measured differences at the aliased moments are below 0.004
+SWAP_JOINTS_ATOL = 1e-4  # rad; the arms at home at the aliased moments differ by about 2e-6
+SWAP_POSES_ATOL = 0.005  # m / quaternion; the blocks land within 3 mm of where they would have started
 ACTION_GAP = 0.3  # rad; the expert's next moves differ by about 0.6
+MEM_WINDOW_FRAMES = 6  # LeRobot's MEM option: 6 frames one second (50 steps) apart
 
 
 def _observation(replay: aloha_scripted.Replay, frame: int) -> np.ndarray:
@@ -48,6 +59,17 @@ def put_back_episodes():
 
 
 @pytest.fixture(scope="module")
+def put_back_long_episodes():
+    """put_back_long's seed 0 from each origin pad."""
+    mocap_env = aloha_scripted.mocap_environment(PUT_BACK_LONG)
+    joint_env = aloha_scripted.joint_environment(PUT_BACK_LONG)
+    return [
+        aloha_scripted.scripted_episode(with_variant(PUT_BACK_LONG, origin), SEED, mocap_env, joint_env)
+        for origin in range(3)
+    ]
+
+
+@pytest.fixture(scope="module")
 def swap_episodes():
     """Seed 0 in both layouts (red on pad 0 / on pad 1), same offsets."""
     mocap_env, joint_env = aloha_scripted.mocap_environment(SWAP), aloha_scripted.joint_environment(SWAP)
@@ -58,13 +80,14 @@ def swap_episodes():
 
 def test_tasks_are_registered_with_the_recorder_and_env_config():
     assert get_task("put_back") is PUT_BACK and get_task("swap") is SWAP
-    assert list(TASKS) == ["transfer_cube", "insertion", "put_back", "swap"]
+    assert list(TASKS) == ["transfer_cube", "insertion", "put_back", "put_back_long", "swap"]
     assert "put_back" in record.build_parser().parse_args(["--task", "put_back", "--root", "x"]).task
-    for task, dim in ((PUT_BACK, 7), (SWAP, 14)):
+    for task, dim in ((PUT_BACK, 7), (PUT_BACK_LONG, 7), (SWAP, 14)):
         cfg = ChronosAlohaEnvConfig(task=task.name)
         assert cfg.features["environment_state"].shape == (dim,)
         assert env_configs.ALOHA_GYM_IDS[task.name] in gym.registry
-    assert PUT_BACK.episode_length <= 400 and SWAP.episode_length <= 400
+    assert (PUT_BACK.episode_length, SWAP.episode_length) == (390, 630)
+    assert get_task("put_back_long") is PUT_BACK_LONG and PUT_BACK_LONG.episode_length == 570
 
 
 def test_scenes_match_the_pad_constants():
@@ -102,6 +125,48 @@ def test_put_back_is_memory_dependent_and_the_expert_succeeds(put_back_episodes)
         np.testing.assert_allclose(episode.replay.env_states[-1][:2], episode.replay.env_states[0][:2], atol=0.005)
 
 
+def _sensor_tolerance(task) -> np.ndarray:
+    """Put-back observations (joints, block pose) equal to the sensors' resolution; the block's place to 2 mm."""
+    sensors = task.sensor_resolution
+    return np.r_[np.full(14, sensors.state), np.full(3, 2 * sensors.position), np.full(4, sensors.orientation)]
+
+
+def _aliased_stretch(episodes) -> tuple[np.ndarray, int]:
+    """(whether the origins' observations agree at each frame, the end of the longest stretch of frames where they
+    agree and the expert's actions differ by at most 0.01 rad: the first frame after it)."""
+    observations = [np.concatenate([e.replay.states, e.replay.env_states], axis=1) for e in episodes]
+    tolerance = _sensor_tolerance(PUT_BACK)
+    same = np.all([(np.abs(o - observations[0]) <= tolerance + 1e-9).all(axis=1) for o in observations[1:]], axis=0)
+    actions = [e.replay.actions for e in episodes]
+    differ = np.max([np.abs(a - actions[0]).max(axis=1) for a in actions[1:]], axis=0) > 0.01
+    aliased = np.r_[False, same & ~differ, False]
+    edges = np.flatnonzero(np.diff(aliased.astype(int)))  # starts and ends of the runs of aliased frames
+    starts, ends = edges[::2], edges[1::2]
+    return same, int(ends[np.argmax(ends - starts)])
+
+
+def test_put_back_long_hides_the_origin_from_a_window_of_past_frames(put_back_episodes, put_back_long_episodes):
+    """eq. window_policy: at the last frame where the origins still look alike (the second move, which depends on the
+    origin, follows), LeRobot's MEM window (6 frames 50 steps apart) holds only frames that agree across origins in
+    put_back_long, and a frame that tells them apart in put_back. Both experts succeed, and put_back_long is
+    put_back until the end of put_back's rest."""
+    assert all(episode.success for episode in put_back_long_episodes)
+    stride = ChronosConfig().history_window_stride
+    span = (MEM_WINDOW_FRAMES - 1) * stride
+    same, end = _aliased_stretch(put_back_long_episodes)
+    last = end - 1
+    assert (last, last - span) == (473, 223)  # the numbers quoted in memory_tasks
+    assert same[last - span : last + 1].all()
+    assert not same[: memory_tasks.FIRST_APPROACH + memory_tasks.MOVE.total].all()  # the cue: frames that differ
+    short_same, short_end = _aliased_stretch(put_back_episodes)
+    short_window = range(short_end - 1 - span, short_end, stride)
+    assert short_end - 1 == 293 and short_window[0] == 43 and not short_same[list(short_window)].all()
+    rest_end = home_frames("put_back")[0]
+    for short, long in zip(put_back_episodes, put_back_long_episodes, strict=True):
+        np.testing.assert_array_equal(short.replay.actions[: rest_end + 1], long.replay.actions[: rest_end + 1])
+        np.testing.assert_array_equal(short.replay.qpos[: rest_end + 1], long.replay.qpos[: rest_end + 1])
+
+
 def test_put_back_observes_at_the_sensor_resolution(put_back_episodes):
     """Observed values lie on the sensors' grid, within half a step of the simulator's."""
     sensors = PUT_BACK.sensor_resolution
@@ -120,7 +185,8 @@ def test_swap_is_memory_dependent_and_the_expert_succeeds(swap_episodes):
     assert a.success and b.success
     frames = home_frames("swap")
     obs_a, obs_b = _observation(a.replay, frames[0]), _observation(b.replay, frames[1])
-    np.testing.assert_allclose(obs_a, obs_b, atol=OBS_ATOL)
+    np.testing.assert_allclose(obs_a[:14], obs_b[:14], atol=SWAP_JOINTS_ATOL)
+    np.testing.assert_allclose(obs_a[14:], obs_b[14:], atol=SWAP_POSES_ATOL)
     red_offset = a.replay.env_states[0][:2] - SWAP_PADS["pad_0"]
     np.testing.assert_allclose(obs_a[14:16], SWAP_PADS["buffer"] + red_offset, atol=0.003)  # red on the buffer
     gap = np.abs(a.replay.actions[frames[0] + 1 : frames[0] + 60] - b.replay.actions[frames[1] + 1 : frames[1] + 60])

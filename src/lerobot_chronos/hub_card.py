@@ -273,7 +273,7 @@ def eval_command(repo_id: str, config: ChronosConfig, dataset_repo_id: str) -> t
         return (
             f"{base} --env.type=<env> --env.task=<task> {episodes}",
             "The env must give the policy's inputs (table above). This plugin's envs are `chronos_aloha` (tasks "
-            "`transfer_cube`, `insertion`, `put_back`, `swap`) and `hidden_goal_maze`.",
+            "`transfer_cube`, `insertion`, `put_back`, `put_back_long`, `swap`) and `hidden_goal_maze`.",
         )
     task = match.group(1)
     cameras = _cameras(config)

@@ -94,9 +94,10 @@ def train_command(policy_type: str, policy_flags: dict, repo_id: str, root: Path
 
 
 def eval_command(checkpoint: Path, task: str, cameras: list[str], out: Path, episodes: int, batch_size: int,
-                 seed: int, stock_env: bool = False) -> list[str]:
+                 seed: int, stock_env: bool = False, environment_state: bool = True) -> list[str]:
     """``lerobot-eval`` on this package's env config of ``task``, images at the recorder's size; ``stock_env``:
-    on LeRobot's own gym-aloha env (top camera at 480x640 and the joints) instead."""
+    on LeRobot's own gym-aloha env (top camera at 480x640 and the joints) instead. ``environment_state=False``: the
+    ALOHA env observes no object poses, as a hub-format recording (``record_command(hub_format=True)``) holds none."""
     if stock_env:
         # Synchronous envs: LeRobot 0.6.1's async workers (forkserver) re-make the env by its gym id without
         # importing gym_aloha, which registers it ("Namespace gym_aloha not found"), with or without this plugin.
@@ -109,7 +110,7 @@ def eval_command(checkpoint: Path, task: str, cameras: list[str], out: Path, epi
         image_size = [] if not cameras else ["--env.observation_height=240", "--env.observation_width=240"]
     else:
         env = ["--env.type=chronos_aloha", f"--env.task={task}", "--env.visualization_height=240",
-               "--env.visualization_width=320"]
+               "--env.visualization_width=320", *([] if environment_state else ["--env.environment_state=false"])]
         image_size = [] if not cameras else ["--env.observation_height=240", "--env.observation_width=320"]
     return [str(BIN / "lerobot-eval"), f"--policy.path={checkpoint}", *env, f"--env.cameras=[{','.join(cameras)}]",
             *image_size, f"--eval.n_episodes={episodes}", f"--eval.batch_size={batch_size}", f"--seed={seed}",

@@ -307,7 +307,9 @@ class ExpertRollout(NamedTuple):
     """The scripted expert's episode in the end-effector scene.
 
     ``joint_trajectory`` is (T + 1, 14): row 0 at reset, row t + 1 after step t; the gripper
-    entries are the commanded normalised openings.
+    entries are the commanded normalised openings. An arm given a single waypoint holds its start
+    pose: its joints stay those of row 0 (pulled by the weld, the simulated arm's wrist would wind
+    slowly, by up to 11 mrad over a memory task's episode: a clock visible from the camera).
     """
 
     object_poses: np.ndarray
@@ -357,7 +359,11 @@ def run_expert(task: AlohaTask, seed: int, env: control.Environment | None = Non
         row[6], row[13] = command[7], command[15]  # commanded, not measured, gripper openings
         trajectory.append(row)
         rewards.append(timestep.reward)
-    return ExpertRollout(np.asarray(poses), np.stack(trajectory), np.asarray(rewards, dtype=np.float64))
+    trajectory = np.stack(trajectory)
+    for waypoints, joints in ((expert.left, slice(0, 6)), (expert.right, slice(7, 13))):
+        if len(waypoints) == 1:
+            trajectory[:, joints] = trajectory[0, joints]
+    return ExpertRollout(np.asarray(poses), trajectory, np.asarray(rewards, dtype=np.float64))
 
 
 def replay(

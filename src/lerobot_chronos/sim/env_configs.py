@@ -4,8 +4,9 @@ Importing this module registers, and loads no simulator (MuJoCo, dm_control, gym
 gymnasium-robotics are imported when an env is built; the gym ids' entry points are strings):
 
 - ``--env.type=chronos_aloha``: the scripted ALOHA tasks of ``aloha_tasks.TASKS``
-  (``--env.task=transfer_cube``, ``insertion``, ``put_back``, ``swap``), gym id ``GYM_ID``, and the
-  memory tasks also as ``ALOHA_GYM_IDS`` (capped at their episode lengths, 300 and 400 steps);
+  (``--env.task=transfer_cube``, ``insertion``, ``put_back``, ``put_back_long``, ``swap``), gym id
+  ``GYM_ID``, and the memory tasks also as ``ALOHA_GYM_IDS`` (capped at their episode lengths, 390, 570
+  and 630 steps);
 - ``--env.type=hidden_goal_maze``: the hidden-goal maze (``sim/hidden_goal_maze``), gym id
   ``HIDDEN_GOAL_MAZE_GYM_ID``, capped at 250 steps. ``--env.type=chronos_maze`` is its deprecated name.
 
@@ -38,17 +39,21 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from lerobot_chronos.sim.aloha_tasks import get_task
 from lerobot_chronos.sim.hidden_goal_maze import env as hidden_goal_maze
-from lerobot_chronos.sim.memory_tasks import PUT_BACK, SWAP
+from lerobot_chronos.sim.memory_tasks import PUT_BACK, PUT_BACK_LONG, SWAP
 from lerobot_chronos.sim.rendering import RENDER_QUALITIES
 from lerobot_chronos.sim.task_types import EPISODE_LENGTH, FPS
 
 GYM_ID = "lerobot_chronos/Aloha-v0"
-ALOHA_GYM_IDS = {"put_back": "lerobot_chronos/AlohaPutBack-v0", "swap": "lerobot_chronos/AlohaSwap-v0"}
+ALOHA_GYM_IDS = {
+    "put_back": "lerobot_chronos/AlohaPutBack-v0",
+    "put_back_long": "lerobot_chronos/AlohaPutBackLong-v0",
+    "swap": "lerobot_chronos/AlohaSwap-v0",
+}
 HIDDEN_GOAL_MAZE_GYM_ID = "lerobot_chronos/HiddenGoalMaze-v0"
 
 # Success rate of the best policy that cannot remember the choice (origin pad / phase / goal arm):
 # one of 3 origin pads, one of 2 swap layouts, one of 3 maze arms.
-CHANCE_LEVELS = {"put_back": 1 / 3, "swap": 1 / 2, hidden_goal_maze.TASK_NAME: 1 / 3}
+CHANCE_LEVELS = {"put_back": 1 / 3, "put_back_long": 1 / 3, "swap": 1 / 2, hidden_goal_maze.TASK_NAME: 1 / 3}
 
 
 def _register(gym_id: str, entry_point: str, max_episode_steps: int, **kwargs) -> None:
@@ -57,7 +62,7 @@ def _register(gym_id: str, entry_point: str, max_episode_steps: int, **kwargs) -
 
 
 _register(GYM_ID, "lerobot_chronos.sim.gym_env:ChronosAlohaEnv", EPISODE_LENGTH)
-for _task in (PUT_BACK, SWAP):
+for _task in (PUT_BACK, PUT_BACK_LONG, SWAP):
     _register(
         ALOHA_GYM_IDS[_task.name], "lerobot_chronos.sim.gym_env:ChronosAlohaEnv", _task.episode_length, task=_task.name
     )
@@ -104,7 +109,7 @@ class ChronosAlohaEnvConfig(EnvConfig):
 
     Args:
         task: a task of ``lerobot_chronos.sim.aloha_tasks.TASKS`` (``transfer_cube``, ``insertion``,
-            ``put_back``, ``swap``).
+            ``put_back``, ``put_back_long``, ``swap``).
         fps: control rate; the simulation runs at 50 Hz.
         episode_length: control steps before truncation; None: the task's own length (400 for
             transfer_cube and insertion, where gym-aloha's registered 300 cuts insertion short).

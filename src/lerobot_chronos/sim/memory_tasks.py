@@ -1,7 +1,7 @@
-"""ALOHA tasks whose right action depends on the past: put-back and swap.
+"""ALOHA tasks whose right action depends on the past: put-back, put-back after a long hold, and swap.
 
 Chronos targets observation aliasing (paper, eq. aliasing): moments whose observations match
-while the expert acts differently, so that only the history tells them apart. These two tasks
+while the expert acts differently, so that only the history tells them apart. These tasks
 create such moments by construction, on gym-aloha's arms and table; the right arm does all the
 work and the left one stays at its start pose.
 
@@ -19,8 +19,11 @@ work and the left one stays at its start pose.
   in the first case and red in the second. Red must move first (the reward checks it): without
   that rule a memoryless policy could always swap by moving the blocks round the three pads.
   Chance level of the remembered choice: 1/2.
+- ``put_back_long``: put-back with a 6 s rest at home instead of 2.4 s, so that the last frame
+  showing the origin lies further back from the choice than a window of 6 frames 1 s apart reaches
+  (eq. window_policy; ``PUT_BACK_LONG_REST``).
 
-Both follow the recipe of ``task_types`` (end-effector waypoints, replayed in joint space by
+All follow the recipe of ``task_types`` (end-effector waypoints, replayed in joint space by
 ``aloha_scripted``) and are listed in ``aloha_tasks.TASKS``, so the recorder
 (``lerobot-chronos-record --task put_back``) and ``--env.type=chronos_aloha --env.task=swap``
 serve them unchanged.
@@ -30,16 +33,23 @@ Only the history may tell the aliased moments apart, so their scenes must not de
 - each block keeps its offset from its pad's centre (``OFFSET_RANGE``, drawn per episode) when
   it is moved, so a block placed by the arm sits where it could have started;
 - blocks start unrotated, and the expert puts them down unrotated;
-- between moves the arm goes to a fixed home pose, always the same way, and rests there
-  (``PUT_BACK_REST``, ``SWAP_REST``): the aliased moments are the ends of these rests;
+- between moves the arm goes to a fixed home pose, always the same way, and rests there until it
+  has settled (``PUT_BACK_REST``, ``SWAP_REST``, 120 steps): the aliased moments are the ends of these
+  rests. The replayed arm creeps on for about 100 steps after it arrives (0.04 rad over the first
+  75, 1.4 mrad over the next 50, then under 0.1 mrad); after shorter rests (30 and 18 steps) the
+  top camera, through the policy's frozen encoder, told swap's layouts apart almost without error
+  and put-back's origins above chance, from the arm's settling and blocks landing up to a
+  millimetre apart (``benchmarks/camera_aliasing.py``, ``tests/test_camera_aliasing.py``);
 - the joint-space replay's tracking error is compensated (``move_waypoints``, ``Corrections``),
-  so that blocks land where planned to about a millimetre whichever pad they came from.
+  so that blocks land where planned, whichever pad they came from, to a mean of at most 0.25 mm
+  on seeds the corrections were not fitted on (fitted on 16 seeds per start layout).
   ``scripts/calibrate_memory_tasks.py`` measures what is left and fits the corrections;
   ``tests/test_memory_tasks.py`` bounds it.
 
-Episodes: put-back 300 steps (the expert succeeds by step 265), swap 400 (by step 395), at 50 Hz.
-Expert success, joint-space replay, measured with ``scripted_episode(task, seed).success``:
-put-back 100/100 and swap 100/100 on seeds 0-99 (MuJoCo 3.8.1, dm-control 1.0.41).
+Episodes: put-back 390 steps (the expert succeeds by step 352 on seed 0), put-back-long 570 (by 532),
+swap 630 (by 596), at 50 Hz. Expert success, joint-space replay, measured with
+``python -m benchmarks.expert_success``: 100/100 on seeds 0-99 for each of the three (MuJoCo 3.8.1,
+dm-control 1.0.41).
 
 Scene files (``assets/aloha_*.xml``) include gym-aloha's arms and table by file name and are
 loaded with gym-aloha's asset folder, like the built-in tasks. The pad positions are the
@@ -130,30 +140,31 @@ class Corrections(NamedTuple):
     place: dict[tuple[str, str], np.ndarray]
 
 
-# `python scripts/calibrate_memory_tasks.py --task put_back` (or swap) reproduces these, about a minute per task.
+# `python scripts/calibrate_memory_tasks.py --task put_back --seeds 0 1 ... 15` (or swap) reproduces these, about 15
+# minutes per task on one core.
 CORRECTIONS = Corrections(
     pick={
-        "origin_0": np.array([0.0, -0.0016]),
-        "origin_1": np.array([0.0, -0.0125]),
-        "origin_2": np.array([0.0, 0.0124]),
-        "middle": np.array([0.0, -0.0045]),
-        "pad_0": np.array([0.0, -0.0109]),
+        "origin_0": np.array([0.0, -0.0001]),
+        "origin_1": np.array([0.0, -0.0126]),
+        "origin_2": np.array([0.0, 0.0123]),
+        "middle": np.array([0.0, 0.0001]),
+        "pad_0": np.array([0.0, -0.0108]),
         "pad_1": np.array([0.0, 0.0105]),
-        "buffer": np.array([0.0, 0.0021]),
+        "buffer": np.array([0.0, 0.0002]),
     },
     place={
-        ("origin_0", "middle"): np.array([-0.0049, -0.0014, 0.0015]),
-        ("origin_1", "middle"): np.array([-0.0073, 0.0113, -0.0072]),
-        ("origin_2", "middle"): np.array([-0.0066, -0.0126, 0.0076]),
-        ("middle", "origin_0"): np.array([-0.0037, 0.0018, -0.0062]),
-        ("middle", "origin_1"): np.array([-0.0083, -0.0140, 0.0186]),
-        ("middle", "origin_2"): np.array([-0.0013, 0.0123, -0.0271]),
-        ("pad_0", "buffer"): np.array([-0.0059, 0.0106, -0.0015]),
-        ("pad_1", "buffer"): np.array([-0.0054, -0.0122, 0.0025]),
-        ("pad_1", "pad_0"): np.array([-0.0035, -0.0093, 0.0249]),
-        ("pad_0", "pad_1"): np.array([-0.0044, 0.0094, -0.0306]),
-        ("buffer", "pad_0"): np.array([-0.0004, -0.0106, 0.0217]),
-        ("buffer", "pad_1"): np.array([-0.0016, 0.0095, -0.0283]),
+        ("origin_0", "middle"): np.array([-0.005, -0.0003, -0.0028]),
+        ("origin_1", "middle"): np.array([-0.007, 0.0112, -0.0102]),
+        ("origin_2", "middle"): np.array([-0.0069, -0.012, 0.0042]),
+        ("middle", "origin_0"): np.array([-0.004, -0.0005, -0.0018]),
+        ("middle", "origin_1"): np.array([-0.0007, -0.0119, 0.0217]),
+        ("middle", "origin_2"): np.array([-0.0012, 0.0114, -0.0269]),
+        ("pad_0", "buffer"): np.array([-0.0054, 0.0112, -0.005]),
+        ("pad_1", "buffer"): np.array([-0.0055, -0.0118, -0.0011]),
+        ("pad_1", "pad_0"): np.array([-0.0035, -0.0098, 0.0243]),
+        ("pad_0", "pad_1"): np.array([-0.004, 0.0094, -0.0303]),
+        ("buffer", "pad_0"): np.array([-0.0014, -0.0104, 0.0213]),
+        ("buffer", "pad_1"): np.array([-0.0016, 0.0099, -0.0275]),
     },
 )
 
@@ -316,8 +327,8 @@ def rests_on_pad(physics, pairs: set[frozenset[str]], block: str, pad_xy: np.nda
 # ---------------------------------------------------------------------------------------------
 # Put-back.
 
-PUT_BACK_REST = 30  # steps at home with the block on the middle pad: the aliased stretch
-PUT_BACK_EPISODE_LENGTH = 300
+PUT_BACK_REST = 120  # steps at home with the block on the middle pad, the arm settling: the aliased stretch
+PUT_BACK_EPISODE_LENGTH = 390
 # Joints in ALOHA's encoder steps (Dynamixel, 4096 counts per turn), the block's pose to 1 mm and
 # 0.01: at the simulator's precision the resting block's tilt and height (0.25 deg, 0.1 mm) and the
 # arm's joints told the origins apart in the recorded demonstrations.
@@ -406,12 +417,39 @@ PUT_BACK = AlohaTask(
     sensor_resolution=PUT_BACK_SENSORS,
 )
 
+# Put-back after a long hold: the same scene, expert and reward, with the rest at home made 300 steps
+# (6 s) instead of 120, longer than the window of past frames LeRobot users can pick (6 frames 1 s
+# apart, eq. window_policy, a span of 250 steps). Measured on seed 0 from the three origins: the
+# observations agree to the sensors' resolution from step 136 (the arm back home after the first
+# move) to step 473, in the second move's descent to the block, after which they depend on the
+# origin; a window at step 473 reaches back to step 223, inside the stretch. In ``put_back`` the
+# stretch is steps 136-293, and a window at step 293 reaches back to step 43, when the block is
+# still on its way from the origin.
+PUT_BACK_LONG_REST = 300
+PUT_BACK_LONG_EPISODE_LENGTH = PUT_BACK_EPISODE_LENGTH + PUT_BACK_LONG_REST - PUT_BACK_REST
+
+
+def put_back_long_plan(
+    start: InitialState, corrections: Corrections = CORRECTIONS
+) -> tuple[list[Waypoint], list[Waypoint]]:
+    moves = put_back_moves(start.objects)
+    return moves_plan(start, PUT_BACK_PADS, [start.objects[:2]], moves, PUT_BACK_LONG_REST, corrections)
+
+
+PUT_BACK_LONG = dataclasses.replace(
+    PUT_BACK,
+    name="put_back_long",
+    description="Move the block to the middle pad, wait six seconds, then put it back on the pad it came from.",
+    plan=put_back_long_plan,
+    episode_length=PUT_BACK_LONG_EPISODE_LENGTH,
+)
+
 # ---------------------------------------------------------------------------------------------
 # Swap.
 
 SWAP_LAYOUTS: tuple[tuple[str, str], ...] = (("pad_0", "pad_1"), ("pad_1", "pad_0"))  # (red's pad, blue's pad)
-SWAP_REST = 18
-SWAP_EPISODE_LENGTH = 400
+SWAP_REST = 120
+SWAP_EPISODE_LENGTH = 630
 
 
 def swap_poses(seed: int, layout: int | None = None) -> np.ndarray:
@@ -500,6 +538,9 @@ class MemoryTaskSpec(NamedTuple):
 
 SPECS: dict[str, MemoryTaskSpec] = {
     "put_back": MemoryTaskSpec(PUT_BACK_PADS, put_back_moves, PUT_BACK_REST, 3, put_back_poses, put_back_plan),
+    "put_back_long": MemoryTaskSpec(
+        PUT_BACK_PADS, put_back_moves, PUT_BACK_LONG_REST, 3, put_back_poses, put_back_long_plan
+    ),
     "swap": MemoryTaskSpec(SWAP_PADS, swap_moves, SWAP_REST, 2, swap_poses, swap_plan),
 }
 

@@ -22,7 +22,7 @@ that point. The mocap frame of either arm is level and points from its base towa
 centre when its quaternion is ``(1, 0, 0, 0)``.
 
 The tasks themselves are defined in ``act_tasks`` (transfer_cube, insertion) and ``memory_tasks``
-(put_back, swap), and listed in one registry, ``aloha_tasks.TASKS``; a new task is added there.
+(put_back, put_back_long, swap), and listed in one registry, ``aloha_tasks.TASKS``; a new task is added there.
 """
 
 from __future__ import annotations
