@@ -10,7 +10,10 @@ printed entries into ``CORRECTIONS``::
     .venv/bin/python scripts/calibrate_memory_tasks.py --task put_back   # about 15 minutes per task on one core
     .venv/bin/python scripts/calibrate_memory_tasks.py --task swap
 
-It starts from the current ``CORRECTIONS``, so on an unchanged task it reproduces them.
+It starts from the current ``CORRECTIONS``, so on an unchanged task it reproduces them. ``--check`` fits
+nothing: it prints where the blocks land with the current ones, on seeds they were not fitted on::
+
+    .venv/bin/python scripts/calibrate_memory_tasks.py --task put_back --check --seeds $(seq 100 129)
 """
 
 from __future__ import annotations
@@ -132,7 +135,16 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", required=True, choices=sorted(SPECS))
     parser.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS), help="seeds replayed per round (default: 0-15)")
+    parser.add_argument("--check", action="store_true",
+                        help="fit nothing: print each move's landing error with the current corrections")
     args = parser.parse_args(argv)
+    if args.check:
+        errors = replay_errors(get_task(args.task), args.seeds)
+        print(f"{args.task}, seeds {args.seeds[0]}-{args.seeds[-1]}: landing minus plan, mean (std) of x, y (mm), yaw (deg)")
+        for move, error in errors.place.items():
+            scaled = error * [1000, 1000, np.degrees(1)]
+            print(f"    {move}: " + ", ".join(f"{m:+.2f} ({s:.2f})" for m, s in zip(scaled.mean(0), scaled.std(0))))
+        return
     fitted = calibrate(args.task, CORRECTIONS, args.seeds)
     sources = {move.source for move in _moves(args.task)}
     print("pick={")

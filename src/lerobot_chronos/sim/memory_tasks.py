@@ -40,9 +40,12 @@ Only the history may tell the aliased moments apart, so their scenes must not de
   top camera, through the policy's frozen encoder, told swap's layouts apart almost without error
   and put-back's origins above chance, from the arm's settling and blocks landing up to a
   millimetre apart (``benchmarks/camera_aliasing.py``, ``tests/test_camera_aliasing.py``);
+- the arm that does not work holds its start joints (``aloha_scripted.run_expert``);
 - the joint-space replay's tracking error is compensated (``move_waypoints``, ``Corrections``),
-  so that blocks land where planned, whichever pad they came from, to a mean of at most 0.25 mm
-  on seeds the corrections were not fitted on (fitted on 16 seeds per start layout).
+  so that blocks land where planned whichever pad they came from: put-back's first move lands
+  within 0.2 mm of the plan on average from each origin (spread 0.2-0.7 mm; seeds 100-129, which
+  the corrections, fitted on seeds 0-15, did not see: ``scripts/calibrate_memory_tasks.py --check``,
+  ``benchmarks/results/replay_landing_put_back.txt``).
   ``scripts/calibrate_memory_tasks.py`` measures what is left and fits the corrections;
   ``tests/test_memory_tasks.py`` bounds it.
 
