@@ -48,13 +48,13 @@ def encoder() -> FrozenImageEncoder:
         return FrozenImageEncoder(config.vision_backbone, None, config.backbone_image_size)
 
 
-def rendered(task, frames: dict[str, int], variants: int, seeds=SEEDS) -> dict[str, dict[tuple[int, int], np.ndarray]]:
+def rendered(task, frames: dict[str, int], variants: int) -> dict[str, dict[tuple[int, int], np.ndarray]]:
     """{frame name: {(seed, variant): top-camera image}}, each scripted episode replayed up to the last frame."""
     task = dataclasses.replace(task, episode_length=max(frames.values()) + 1)
     mocap_env, joint_env = aloha_scripted.mocap_environment(task), aloha_scripted.joint_environment(task)
     rig = CameraRig(joint_env.physics, ["top"], *IMAGE_SIZE, "fast")
     images = {name: {} for name in frames}
-    for seed in seeds:
+    for seed in SEEDS:
         for variant in range(variants):
             replay = aloha_scripted.scripted_episode(with_variant(task, variant), seed, mocap_env, joint_env).replay
             for name, frame in frames.items():

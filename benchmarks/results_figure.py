@@ -12,12 +12,12 @@ from pathlib import Path
 import matplotlib
 
 from benchmarks.common import wilson_interval
+from lerobot_chronos.sim.env_configs import CHANCE_LEVELS
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
-CHANCE = {"put_back": 1 / 3, "put_back_long": 1 / 3, "swap": 1 / 2, "hidden_goal_maze": 1 / 3}
 # (panel, task, bar label, result file stems pooled into the bar)
 HEADLINE = [
     ("state", "transfer_cube", "Chronos", ["transfer_cube_chronos_1000steps"]),
@@ -62,8 +62,8 @@ def plot(out: Path, results: Path = RESULTS) -> None:
                       xerr=[[rate - 100 * low], [100 * high - rate]], capsize=3)
             steps = "/".join(map(str, b["steps"]))
             axis.text(101, y, f"{rate:.0f}%  ({b['successes']}/{b['episodes']}, {steps} steps)", va="center", fontsize=7)
-            if task in CHANCE:
-                axis.plot([100 * CHANCE[task]] * 2, [y - 0.4, y + 0.4], color="black", linewidth=1)
+            if task in CHANCE_LEVELS:
+                axis.plot([100 * CHANCE_LEVELS[task]] * 2, [y - 0.4, y + 0.4], color="black", linewidth=1)
         axis.set_yticks(range(len(rows)), [f"{task}: {name}" for _, task, name, _ in rows], fontsize=7)
         axis.invert_yaxis()
         axis.set_xlim(0, 100)

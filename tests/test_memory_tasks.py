@@ -100,6 +100,12 @@ def test_scenes_match_the_pad_constants():
             assert [physics.model.id2name(physics.model.jnt_bodyid[j], "body") for j in free_joints] == blocks
 
 
+def _sensor_tolerance(task) -> np.ndarray:
+    """Put-back observations (joints, block pose) equal to the sensors' resolution; the block's place to 2 mm."""
+    sensors = task.sensor_resolution
+    return np.r_[np.full(14, sensors.state), np.full(3, 2 * sensors.position), np.full(4, sensors.orientation)]
+
+
 def test_put_back_is_memory_dependent_and_the_expert_succeeds(put_back_episodes):
     """After the first move and the rest at home, the three origins look the same; the next moves differ."""
     assert all(episode.success for episode in put_back_episodes)
@@ -108,8 +114,7 @@ def test_put_back_is_memory_dependent_and_the_expert_succeeds(put_back_episodes)
     # Equal to the sensors' resolution: joints and tilt to one step, the block's place to the
     # expert's placement precision (2 mm). At the simulator's precision the tilt and height told
     # the origins apart (see PUT_BACK_SENSORS).
-    sensors = PUT_BACK.sensor_resolution
-    tolerance = np.r_[np.full(14, sensors.state), np.full(3, 2 * sensors.position), np.full(4, sensors.orientation)]
+    tolerance = _sensor_tolerance(PUT_BACK)
     for other in observations[1:]:
         assert (np.abs(other - observations[0]) <= tolerance + 1e-9).all()
     # Not trivially: the observation holds the block on the middle pad, the arm at home.
@@ -123,12 +128,6 @@ def test_put_back_is_memory_dependent_and_the_expert_succeeds(put_back_episodes)
     # And the block ends where it started.
     for episode in put_back_episodes:
         np.testing.assert_allclose(episode.replay.env_states[-1][:2], episode.replay.env_states[0][:2], atol=0.005)
-
-
-def _sensor_tolerance(task) -> np.ndarray:
-    """Put-back observations (joints, block pose) equal to the sensors' resolution; the block's place to 2 mm."""
-    sensors = task.sensor_resolution
-    return np.r_[np.full(14, sensors.state), np.full(3, 2 * sensors.position), np.full(4, sensors.orientation)]
 
 
 def _aliased_stretch(episodes) -> tuple[np.ndarray, int]:

@@ -62,6 +62,7 @@ constants below; a test checks the scenes against them.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Mapping, Sequence
 from importlib.resources import files
 from typing import NamedTuple
@@ -143,7 +144,7 @@ class Corrections(NamedTuple):
     place: dict[tuple[str, str], np.ndarray]
 
 
-# `python scripts/calibrate_memory_tasks.py --task put_back --seeds 0 1 ... 15` (or swap) reproduces these, about 15
+# `python scripts/calibrate_memory_tasks.py --task put_back` (or swap) reproduces these (seeds 0-15), about 15
 # minutes per task on one core.
 CORRECTIONS = Corrections(
     pick={
@@ -360,9 +361,11 @@ def put_back_moves(object_poses: np.ndarray) -> list[tuple[int, Move]]:
     return [(0, Move(origin, "middle")), (0, Move("middle", origin))]
 
 
-def put_back_plan(start: InitialState, corrections: Corrections = CORRECTIONS) -> tuple[list[Waypoint], list[Waypoint]]:
+def put_back_plan(
+    start: InitialState, corrections: Corrections = CORRECTIONS, rest: int = PUT_BACK_REST
+) -> tuple[list[Waypoint], list[Waypoint]]:
     moves = put_back_moves(start.objects)
-    return moves_plan(start, PUT_BACK_PADS, [start.objects[:2]], moves, PUT_BACK_REST, corrections)
+    return moves_plan(start, PUT_BACK_PADS, [start.objects[:2]], moves, rest, corrections)
 
 
 class PutBackStage(NamedTuple):
@@ -430,13 +433,7 @@ PUT_BACK = AlohaTask(
 # still on its way from the origin.
 PUT_BACK_LONG_REST = 300
 PUT_BACK_LONG_EPISODE_LENGTH = PUT_BACK_EPISODE_LENGTH + PUT_BACK_LONG_REST - PUT_BACK_REST
-
-
-def put_back_long_plan(
-    start: InitialState, corrections: Corrections = CORRECTIONS
-) -> tuple[list[Waypoint], list[Waypoint]]:
-    moves = put_back_moves(start.objects)
-    return moves_plan(start, PUT_BACK_PADS, [start.objects[:2]], moves, PUT_BACK_LONG_REST, corrections)
+put_back_long_plan = functools.partial(put_back_plan, rest=PUT_BACK_LONG_REST)
 
 
 PUT_BACK_LONG = dataclasses.replace(
