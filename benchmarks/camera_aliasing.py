@@ -14,7 +14,9 @@ A ridge classifier is fitted on the episodes of some seeds and scored on the oth
   rest), 223 and 473 (the first and the last frame a window of 6 frames 50 steps apart reads at put_back_long's
   last aliased frame);
 - swap: frame 0 (the cue), and the ends of the rests after the first and the second move pooled (layout 0 after
-  its first move is layout 1 after its second, and the other way round).
+  its first move is layout 1 after its second, and the other way round);
+- hidden_goal_maze (the goal arm; its recorder's 240x240 camera): frame 0 (the goal's marker shown), the first
+  frame with the marker hidden, and the last frame before the expert steers to the goal (its own step per seed).
 
     .venv/bin/python -m benchmarks.camera_aliasing > benchmarks/results/camera_aliasing.md
 """
@@ -28,6 +30,8 @@ import torch
 from benchmarks.common import machine_info
 from lerobot_chronos.configuration_chronos import ChronosConfig
 from lerobot_chronos.sim import aloha_scripted
+from lerobot_chronos.sim.hidden_goal_maze import env as hidden_goal_maze
+from lerobot_chronos.sim.hidden_goal_maze.expert import expert_episode
 from lerobot_chronos.sim.memory_tasks import PUT_BACK_LONG, SWAP, home_frames, with_variant
 from lerobot_chronos.sim.rendering import CameraRig
 from lerobot_chronos.tokens import FrozenImageEncoder
@@ -102,15 +106,32 @@ def swap_accuracies(encode: FrozenImageEncoder) -> dict[str, float]:
     return {"cue": held_out_accuracy(*samples(images["cue"], encode)), "aliased": held_out_accuracy(*pooled)}
 
 
+def maze_accuracies(encode: FrozenImageEncoder, seeds: range = SEEDS) -> dict[str, float]:
+    """Held-out accuracy of the goal arm (chance 1/3) with the marker shown, at the first frame it is hidden, and at
+    the last frame before the expert turns towards the goal; episodes of ``seeds`` (the expert renders every step,
+    ~2 s per episode)."""
+    env = hidden_goal_maze.HiddenGoalMazeEnv(cameras=[hidden_goal_maze.CAMERA])
+    images = {"cue": {}, "hidden": {}, "before_turn": {}}
+    try:
+        for seed in seeds:
+            for goal in range(len(hidden_goal_maze.GOAL_CELLS)):
+                episode = expert_episode(seed, env, goal=goal)
+                for name, frame in [("cue", 0), ("hidden", env.goal_visible_steps), ("before_turn", episode.switch_step)]:
+                    images[name][seed, goal] = episode.images[frame]
+    finally:
+        env.close()
+    return {name: held_out_accuracy(*samples(frames, encode)) for name, frames in images.items()}
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.parse_args(argv)
     torch.set_num_threads(1)
     encode = encoder()
-    put_back, swap = put_back_accuracies(encode), swap_accuracies(encode)
+    put_back, swap, maze = put_back_accuracies(encode), swap_accuracies(encode), maze_accuracies(encode)
     machine = machine_info(threads=1)
     print(f"Held-out accuracy from the top camera's frozen features, {len(SEEDS)} seeds ({SEEDS[0]}-{SEEDS[-1]}) "
-          f"per start layout, {FOLDS} folds by seed; {machine['cpu_model']}, torch {machine['torch']}, 1 thread.\n")
+          f"per start layout (the maze: per goal), {FOLDS} folds by seed; {machine['cpu_model']}, torch {machine['torch']}, 1 thread.\n")
     print("| task | frame | what it shows | accuracy | chance |\n|---|---:|---|---:|---:|")
     rows = [("put_back", PUT_BACK_FRAMES["cue"], "the block grasped on its origin pad", put_back["cue"], 1 / 3),
             ("put_back", PUT_BACK_FRAMES["put_back"], "aliased: end of the rest", put_back["put_back"], 1 / 3),
@@ -120,7 +141,11 @@ def main(argv: list[str] | None = None) -> None:
              put_back["window_last"], 1 / 3),
             ("swap", SWAP_FRAMES["cue"], "both blocks on their start pads", swap["cue"], 1 / 2),
             ("swap", f"{SWAP_FRAMES['after_first_move']}, {SWAP_FRAMES['after_second_move']}",
-             "aliased: ends of the first two rests, pooled", swap["aliased"], 1 / 2)]
+             "aliased: ends of the first two rests, pooled", swap["aliased"], 1 / 2),
+            ("hidden_goal_maze", 0, "the goal's marker shown", maze["cue"], 1 / 3),
+            ("hidden_goal_maze", hidden_goal_maze.GOAL_VISIBLE_STEPS, "aliased: the marker hidden", maze["hidden"], 1 / 3),
+            ("hidden_goal_maze", "131-140", "aliased: the last frame before the turn to the goal", maze["before_turn"],
+             1 / 3)]
     for task, frame, shows, accuracy, chance in rows:
         print(f"| {task} | {frame} | {shows} | {accuracy:.2f} | {chance:.2f} |")
 

@@ -83,6 +83,7 @@ import torch
 from benchmarks.common import wilson_interval
 from lerobot_chronos.pipeline import (
     BIN,
+    MAZE_TASK,
     STOCK_ALOHA_TASKS,
     cache_command,
     episode_length,
@@ -97,9 +98,9 @@ from lerobot_chronos.presets import ALOHA_ABLATIONS, CPU_PRESET
 from lerobot_chronos.sim.env_configs import CHANCE_LEVELS
 
 RESULTS = Path(__file__).parent / "results"
-# Memory tasks trained from the camera: hub-format recordings (240x320 video, joints, no object poses), evaluated on
-# --env.type=chronos_aloha with the same camera and no object poses.
-CAMERA_MEMORY_TASKS = ("put_back", "put_back_long", "swap")
+# Memory tasks trained from the camera: hub-format recordings (video, joints, no object poses; the maze: the ball, no
+# shown goal), evaluated on their env with the same camera and no object poses or goal.
+CAMERA_MEMORY_TASKS = ("put_back", "put_back_long", "swap", MAZE_TASK)
 ENV_NORMALIZATION = '{"VISUAL": "MEAN_STD", "STATE": "MEAN_STD", "ENV": "MEAN_STD", "ACTION": "MEAN_STD"}'
 POLICIES = {
     "chronos": ({**CPU_PRESET}, 2),
@@ -265,9 +266,10 @@ def run(args: argparse.Namespace) -> dict:
                         + " (480x640 AV1 video, gym-aloha's stock rendering) + observation.state; evaluated on "
                         + f"--env.type=aloha --env.task={STOCK_ALOHA_TASKS[task]}")
     elif cameras:
+        env = "--env.type=hidden_goal_maze" if task == MAZE_TASK else f"--env.type=chronos_aloha --env.task={task}"
         observations = (" + ".join(f"observation.images.{c}" for c in cameras)
-                        + " (240x320 AV1 video, fast rendering) + observation.state; evaluated on "
-                        + f"--env.type=chronos_aloha --env.task={task} --env.cameras=[{','.join(cameras)}] "
+                        + f" ({'240x240 AV1 video' if task == MAZE_TASK else '240x320 AV1 video, fast rendering'}) + "
+                        + f"observation.state; evaluated on {env} --env.cameras=[{','.join(cameras)}] "
                         + "--env.environment_state=false")
     row = {
         "task": task,

@@ -156,18 +156,8 @@ def test_task_success_trains_a_memory_task_from_the_camera_on_its_feature_cache(
 
     work, stages = tmp_path / "work", []
 
-    def run_stage(stage, command, log):
-        stages.append((stage, command))
-        if stage in ("record", "cache"):
-            root = Path(command[command.index("--root" if stage == "record" else "--output-root") + 1])
-            (root / "meta").mkdir(parents=True)
-            (root / "meta" / "info.json").write_text("{}")
-        if stage == "train":
-            _checkpoint(Path(next(a for a in command if a.startswith("--output_dir=")).split("=", 1)[1]), 10, 1.0)
-        return 1.0
-
     monkeypatch.setattr(task_success, "RESULTS", tmp_path / "results")
-    monkeypatch.setattr(task_success, "run_stage", run_stage)
+    monkeypatch.setattr(task_success, "run_stage", _recording_stages(stages))
     monkeypatch.setattr(task_success, "success_rate", lambda out: 50.0)
     task_success.main(["--task", "put_back_long", "--policy", "chronos", "--cameras", "top", "--steps", "10",
                        "--window-frames", "6", "--work", str(work)])
@@ -185,6 +175,45 @@ def test_task_success_trains_a_memory_task_from_the_camera_on_its_feature_cache(
         assert flag in evaluation
     row = json.loads((tmp_path / "results" / "put_back_long_chronos-window6x50-top_10steps.json").read_text())
     assert row["policy"] == "chronos-window6x50-top" and "--env.environment_state=false" in row["observations"]
+
+
+def test_task_success_trains_the_maze_from_the_camera_without_the_shown_goal(tmp_path, monkeypatch):
+    """--task hidden_goal_maze --cameras top: the maze recorder in the hub format (240x240 video, no goal), the
+    feature cache, lerobot-eval on hidden_goal_maze with the camera and no environment state."""
+    from benchmarks import task_success
+
+    stages = []
+
+    monkeypatch.setattr(task_success, "RESULTS", tmp_path / "results")
+    monkeypatch.setattr(task_success, "run_stage", _recording_stages(stages))
+    monkeypatch.setattr(task_success, "success_rate", lambda out: 50.0)
+    task_success.main(["--task", "hidden_goal_maze", "--policy", "chronos", "--cameras", "top", "--steps", "10",
+                       "--work", str(tmp_path / "work")])
+    commands = dict(stages)
+    assert list(commands) == ["record", "cache", "train", "eval"]
+    assert commands["record"][0].endswith("lerobot-chronos-record-hidden-goal-maze")
+    assert commands["record"][-2:] == ["--video", "--no-environment-state"]
+    for flag in ["--env.type=hidden_goal_maze", "--env.cameras=[top]", "--env.environment_state=false"]:
+        assert flag in commands["eval"]
+    row = json.loads((tmp_path / "results" / "hidden_goal_maze_chronos-top_10steps.json").read_text())
+    assert "240x240 AV1 video" in row["observations"] and "--env.type=hidden_goal_maze" in row["observations"]
+
+
+def _recording_stages(stages: list):
+    """A stand-in for task_success.run_stage that appends (stage, command) to ``stages`` and leaves what each
+    stage would: a dataset's info.json for record and cache, a checkpoint at step 10 for train."""
+
+    def run_stage(stage, command, log):
+        stages.append((stage, command))
+        if stage in ("record", "cache"):
+            root = Path(command[command.index("--root" if stage == "record" else "--output-root") + 1])
+            (root / "meta").mkdir(parents=True)
+            (root / "meta" / "info.json").write_text("{}")
+        if stage == "train":
+            _checkpoint(Path(next(a for a in command if a.startswith("--output_dir=")).split("=", 1)[1]), 10, 1.0)
+        return 1.0
+
+    return run_stage
 
 
 def _checkpoint(train_dir: Path, step: int, saved_at: float) -> Path:

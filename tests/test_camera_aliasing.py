@@ -39,6 +39,14 @@ def test_swap_layout_is_in_view_at_the_start_and_not_at_the_aliased_moments(swap
     assert swap["aliased"] <= 1 / 2 + MARGIN, f"layout read from the camera at the aliased moments: {swap['aliased']:.2f}"
 
 
+def test_maze_goal_is_in_view_while_shown_and_not_once_hidden():
+    """8 seeds (24 episodes) keep it short: the benchmark's 24 seeds measured the same (results/camera_aliasing.md)."""
+    maze = camera_aliasing.maze_accuracies(camera_aliasing.encoder(), seeds=range(100, 108))
+    assert maze["cue"] >= CUE_ACCURACY
+    for frame in ["hidden", "before_turn"]:
+        assert maze[frame] <= 1 / 3 + MARGIN, f"goal read from the camera at {frame}: {maze[frame]:.2f}"
+
+
 def test_held_out_accuracy_is_chance_on_noise_and_perfect_on_a_visible_label():
     """The classifier itself: a label-dependent pattern is read from held-out seeds, noise is not."""
     rng = np.random.default_rng(0)

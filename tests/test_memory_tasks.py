@@ -27,6 +27,7 @@ from lerobot_chronos.sim.hidden_goal_maze import env as hidden_goal_maze
 from lerobot_chronos.sim.hidden_goal_maze import record as hidden_goal_maze_record
 from lerobot_chronos.sim.hidden_goal_maze.expert import expert_episode
 from lerobot_chronos.configuration_chronos import ChronosConfig
+from lerobot_chronos.feature_cache import build_feature_cache, cache_repo_id
 from lerobot_chronos.sim.memory_tasks import (
     PUT_BACK,
     PUT_BACK_LONG,
@@ -410,6 +411,42 @@ def test_maze_records_a_dataset_that_lerobot_loads(tmp_path):
     assert tuple(ds.meta.features[OBS_STATE]["shape"]) == (4,) and tuple(ds.meta.features[ACTION]["shape"]) == (2,)
     first = ds[0]
     assert first[OBS_ENV_STATE][2] == 1.0 and ds[hidden_goal_maze.GOAL_VISIBLE_STEPS][OBS_ENV_STATE].abs().sum() == 0
+
+
+def test_maze_in_the_hub_format_records_video_without_the_goal_and_caches(tmp_path):
+    """--cameras top --video --no-environment-state: the camera as AV1 video and the ball, no shown goal; the
+    feature cache builds on it; the eval env observes the same (the goal only in the first frames' images)."""
+    kwargs = dict(cameras=["top"], image_height=64, image_width=64, environment_state=False, video=True)
+    summary = hidden_goal_maze_record.record_dataset(
+        tmp_path / "maze", num_episodes=1, start_seed=SEED, progress=False, **kwargs
+    )
+    ds = LeRobotDataset(summary.repo_id, root=tmp_path / "maze")
+    top = "observation.images.top"
+    assert set(ds.meta.features) & {OBS_STATE, OBS_ENV_STATE, ACTION, top} == {OBS_STATE, ACTION, top}
+    assert ds.meta.video_keys == [top] and ds[0][top].shape == (3, 64, 64)
+    build_feature_cache(summary.repo_id, tmp_path / "maze", tmp_path / "cache",
+                        pretrained_backbone_weights=None, backbone_image_size=(32, 32), num_workers=0,
+                        progress=False)
+    cache = LeRobotDataset(cache_repo_id(summary.repo_id), root=tmp_path / "cache")
+    assert len(cache) == len(ds) and OBS_ENV_STATE not in cache.meta.features
+
+    cfg = HiddenGoalMazeEnvConfig(cameras=["top"], environment_state=False, observation_height=64,
+                                  observation_width=64)
+    assert set(cfg.features) == {"action", "agent_pos", "pixels/top"}
+    env = gym.make(cfg.gym_id, **cfg.gym_kwargs)
+    try:
+        observation, _ = env.reset(seed=SEED)
+        assert set(observation) == {"agent_pos", "pixels"} and set(env.observation_space.spaces) == set(observation)
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="only through the camera: set cameras=\\[top\\]"):
+        HiddenGoalMazeEnvConfig(environment_state=False)
+
+
+def test_maze_recorder_video_needs_a_camera(tmp_path, capsys):
+    argv = ["--video", "--num-episodes", "1", "--root", str(tmp_path / "maze"), "--no-progress"]
+    assert hidden_goal_maze_record.main(argv) == 1
+    assert "give cameras" in capsys.readouterr().out and list(tmp_path.iterdir()) == []
 
 
 @dataclass

@@ -58,14 +58,27 @@ def test_stock_eval_command_is_lerobots_own_gym_aloha_env(task, gym_id):
     assert env.episode_length == episode_length(task)
 
 
-def test_hub_format_record_command_is_the_hub_layout_and_needs_an_aloha_camera():
+def test_hub_format_record_command_is_the_hub_layout_and_needs_a_camera():
     command = record_command("transfer_cube", Path("d"), "local/x", 2, ["top"], hub_format=True)
     assert command[command.index("--cameras") + 1] == "top" and command[-2:] == ["--video", "--no-environment-state"]
     stock = record_command("transfer_cube", Path("d"), "local/x", 2, ["top"], hub_format=True, stock_render=True)
     assert stock[stock.index("--image-size") + 1 :][:4] == ["480", "640", "--render-quality", "stock"]
-    for task, cameras in [("transfer_cube", []), (MAZE_TASK, ["top"])]:
-        with pytest.raises(ValueError, match="camera recording of an ALOHA task"):
-            record_command(task, Path("d"), "local/x", 2, cameras, hub_format=True)
+    maze = record_command(MAZE_TASK, Path("d"), "local/x", 2, ["top"], hub_format=True)
+    assert maze[0].endswith("lerobot-chronos-record-hidden-goal-maze") and maze[-2:] == ["--video", "--no-environment-state"]
+    assert maze[maze.index("--image-size") + 1 :][:2] == ["240", "240"]
+    for task in ["transfer_cube", MAZE_TASK]:
+        with pytest.raises(ValueError, match="camera recording: give cameras"):
+            record_command(task, Path("d"), "local/x", 2, [], hub_format=True)
+
+
+@pytest.mark.parametrize(("task", "config_class"), [("put_back_long", ChronosAlohaEnvConfig),
+                                                    (MAZE_TASK, HiddenGoalMazeEnvConfig)])
+def test_eval_command_of_a_hub_format_recording_observes_no_environment_state(task, config_class):
+    command = eval_command(Path("ckpt"), task, ["top"], Path("out"), episodes=2, batch_size=1, seed=0,
+                           environment_state=False)
+    env = draccus.parse(config_class=_EvalEnv, args=[a for a in command if a.startswith("--env.")]).env
+    assert type(env) is config_class and not env.environment_state
+    assert set(env.features) == {"action", "agent_pos", "pixels/top"}
 
 
 class _SignallingStdout(io.StringIO):

@@ -57,7 +57,8 @@ def record_command(
     stock_render: bool = False,
 ) -> list[str]:
     """``lerobot-chronos-record`` for the ALOHA tasks, ``lerobot-chronos-record-hidden-goal-maze`` for the maze.
-    ``hub_format``: cameras as AV1 video and no object poses, as LeRobot's hub ALOHA datasets (ALOHA tasks only);
+    ``hub_format``: cameras as AV1 video and no object poses (the maze: no shown goal), as LeRobot's hub ALOHA
+    datasets;
     ``stock_render``: the images gym-aloha renders (480x640, stock quality) instead of 240x320 at fast quality."""
     if task == MAZE_TASK:
         cmd = [str(BIN / "lerobot-chronos-record-hidden-goal-maze")]
@@ -69,8 +70,8 @@ def record_command(
     if cameras:
         cmd += ["--cameras", *cameras, "--image-size", *image_size]
     if hub_format:
-        if task == MAZE_TASK or not cameras:
-            raise ValueError("The hub format is a camera recording of an ALOHA task.")
+        if not cameras:
+            raise ValueError("The hub format is a camera recording: give cameras.")
         cmd += ["--video", "--no-environment-state"]
     return cmd
 
@@ -97,7 +98,8 @@ def eval_command(checkpoint: Path, task: str, cameras: list[str], out: Path, epi
                  seed: int, stock_env: bool = False, environment_state: bool = True) -> list[str]:
     """``lerobot-eval`` on this package's env config of ``task``, images at the recorder's size; ``stock_env``:
     on LeRobot's own gym-aloha env (top camera at 480x640 and the joints) instead. ``environment_state=False``: the
-    ALOHA env observes no object poses, as a hub-format recording (``record_command(hub_format=True)``) holds none."""
+    env observes no object poses (the maze: no shown goal), as a hub-format recording
+    (``record_command(hub_format=True)``) holds none."""
     if stock_env:
         # Synchronous envs: LeRobot 0.6.1's async workers (forkserver) re-make the env by its gym id without
         # importing gym_aloha, which registers it ("Namespace gym_aloha not found"), with or without this plugin.
@@ -106,7 +108,7 @@ def eval_command(checkpoint: Path, task: str, cameras: list[str], out: Path, epi
         return [str(BIN / "lerobot-eval"), f"--policy.path={checkpoint}", *env, f"--eval.n_episodes={episodes}",
                 f"--eval.batch_size={batch_size}", f"--seed={seed}", f"--output_dir={out}", "--policy.device=cpu"]
     if task == MAZE_TASK:
-        env = ["--env.type=hidden_goal_maze"]
+        env = ["--env.type=hidden_goal_maze", *([] if environment_state else ["--env.environment_state=false"])]
         image_size = [] if not cameras else ["--env.observation_height=240", "--env.observation_width=240"]
     else:
         env = ["--env.type=chronos_aloha", f"--env.task={task}", "--env.visualization_height=240",

@@ -169,6 +169,12 @@ def record_episodes(
     )
 
 
+def check_video(video: bool, cameras: Sequence[str]) -> None:
+    """``video`` stores camera images: refused without a camera, before anything is written."""
+    if video and not cameras:
+        raise ValueError("video stores camera images: give cameras (--cameras top) with it.")
+
+
 def add_recorder_arguments(parser: argparse.ArgumentParser, repo_id_help: str, image_size: tuple[int, int]) -> None:
     """The arguments every recorder CLI takes; ``recorder_kwargs`` turns them into keyword arguments.
     --repo-id defaults to None: each recorder's ``record_dataset`` derives its default (``repo_id_help`` says it).
@@ -182,6 +188,10 @@ def add_recorder_arguments(parser: argparse.ArgumentParser, repo_id_help: str, i
     add("--cameras", nargs="*", default=[], metavar="CAMERA", help="e.g. top (default: none, no rendering)")
     add("--image-size", type=int, nargs=2, default=image_size, metavar=("H", "W"),
         help=f"default: {image_size[0]} {image_size[1]}")
+    add("--environment-state", action=argparse.BooleanOptionalAction, default=True,
+        help="record observation.environment_state (default: on); --no-environment-state, as the hub datasets")
+    add("--video", action="store_true",
+        help="store the camera images as AV1 video, as LeRobot's hub datasets do (default: PNG images)")
     add("--overwrite", action="store_true", help="replace an existing --root once done")
     add("--no-progress", action="store_true", help="hide the progress bar")
 
@@ -197,6 +207,8 @@ def recorder_kwargs(args: argparse.Namespace) -> dict:
         "cameras": args.cameras,
         "image_height": args.image_size[0],
         "image_width": args.image_size[1],
+        "environment_state": args.environment_state,
+        "video": args.video,
         "overwrite": args.overwrite,
         "progress": not args.no_progress,
     }

@@ -25,6 +25,7 @@ Observations match the recorders' features (``lerobot-chronos-record``,
     the maze, state only         --env.type=hidden_goal_maze
     the maze, top camera         --env.type=hidden_goal_maze --env.cameras='[top]' \\
                                  --env.observation_height=240 --env.observation_width=240
+    the maze, hub format         the same and --env.environment_state=false
 """
 
 from __future__ import annotations
@@ -190,6 +191,8 @@ class HiddenGoalMazeEnvConfig(EnvConfig):
         episode_length: control steps before truncation.
         goal_visible_steps: steps at the start during which the goal is observed.
         cameras: ``[]`` (state only, no rendering) or ``["top"]``.
+        environment_state: observe the shown goal as ``observation.environment_state``; ``false`` (with the
+            camera) observes as a ``--no-environment-state`` recording, the goal only in the images.
         observation_height, observation_width: size of the observed images (and of ``render()``
             frames when a camera is observed).
         visualization_height, visualization_width: size of ``render()`` frames without cameras.
@@ -200,6 +203,7 @@ class HiddenGoalMazeEnvConfig(EnvConfig):
     episode_length: int = hidden_goal_maze.EPISODE_LENGTH
     goal_visible_steps: int = hidden_goal_maze.GOAL_VISIBLE_STEPS
     cameras: list[str] = field(default_factory=list)
+    environment_state: bool = True
     observation_height: int = 240
     observation_width: int = 240
     visualization_height: int = 240
@@ -217,9 +221,13 @@ class HiddenGoalMazeEnvConfig(EnvConfig):
             )
         if any(camera != hidden_goal_maze.CAMERA for camera in self.cameras) or len(self.cameras) > 1:
             raise ValueError(f"cameras must be [] or [{hidden_goal_maze.CAMERA!r}], got {self.cameras}.")
+        if not self.environment_state and not self.cameras:
+            raise ValueError("environment_state=false observes the goal only through the camera: set cameras=[top].")
         check_sizes(self)
         # Derived from the fields above, so a config loaded from a checkpoint cannot keep stale keys.
-        self.features, self.features_map = observation_features(self, action_dim=2, state_dim=4, env_state_dim=3)
+        self.features, self.features_map = observation_features(
+            self, action_dim=2, state_dim=4, env_state_dim=3 if self.environment_state else None
+        )
 
     @property
     def package_name(self) -> str:
@@ -239,6 +247,7 @@ class HiddenGoalMazeEnvConfig(EnvConfig):
             "visualization_height": self.visualization_height,
             "visualization_width": self.visualization_width,
             "goal_visible_steps": self.goal_visible_steps,
+            "environment_state": self.environment_state,
             "render_mode": "rgb_array",
             "max_episode_steps": self.episode_length,
         }

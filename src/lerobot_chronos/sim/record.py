@@ -60,6 +60,7 @@ from lerobot_chronos.sim.aloha_tasks import TASKS, get_task
 from lerobot_chronos.sim.dataset_writer import (
     RecordSummary,
     add_recorder_arguments,
+    check_video,
     record_episodes,
     recorder_kwargs,
     run_recorder_cli,
@@ -135,8 +136,7 @@ def record_dataset(
     if render_quality not in RENDER_QUALITIES:
         raise ValueError(f"render quality must be one of {RENDER_QUALITIES}, got {render_quality!r}.")
     cameras = list(cameras)
-    if video and not cameras:
-        raise ValueError("video stores camera images: give cameras (--cameras top) with it.")
+    check_video(video, cameras)
     render = _image_renderer(spec, cameras, image_height, image_width, render_quality) if cameras else None
     mocap_env, joint_env = mocap_environment(spec), joint_environment(spec)
 
@@ -226,17 +226,6 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--task", choices=sorted(TASKS), default="transfer_cube", help="default: transfer_cube")
     add_recorder_arguments(parser, "repo id in the metadata (default: local/aloha_sim_<task>_scripted)", (480, 640))
     parser.add_argument("--render-quality", choices=RENDER_QUALITIES, default="fast", help="default: fast")
-    parser.add_argument(
-        "--environment-state",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="record observation.environment_state, the object poses (default: on)",
-    )
-    parser.add_argument(
-        "--video",
-        action="store_true",
-        help="store the camera images as AV1 video, as LeRobot's hub datasets do (default: PNG images)",
-    )
     return parser
 
 
@@ -245,13 +234,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     return run_recorder_cli(
         "lerobot-chronos-record",
         args.root,
-        lambda: record_dataset(
-            task=args.task,
-            render_quality=args.render_quality,
-            environment_state=args.environment_state,
-            video=args.video,
-            **recorder_kwargs(args),
-        ),
+        lambda: record_dataset(task=args.task, render_quality=args.render_quality, **recorder_kwargs(args)),
     )
 
 

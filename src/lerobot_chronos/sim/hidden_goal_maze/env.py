@@ -4,7 +4,8 @@ Observations (LeRobot's names after ``preprocess_observation``):
 
 - ``agent_pos`` -> ``observation.state``: the ball's (x, y, vx, vy);
 - ``environment_state`` -> ``observation.environment_state``: (goal x, goal y, 1) while the goal is
-  shown, (0, 0, 0) afterwards; no goal lies at the origin;
+  shown, (0, 0, 0) afterwards; no goal lies at the origin; not observed with ``environment_state=False``
+  (the hub format: the camera, whose goal marker is hidden at the same step, and the ball);
 - ``pixels`` {"top": (H, W, 3) uint8} -> ``observation.images.top``, only if asked for.
 
 Actions: the force on the ball, (2,) in [-1, 1]. Episodes are at most ``EPISODE_LENGTH`` steps; they
@@ -84,6 +85,7 @@ class HiddenGoalMazeEnv(gym.Env):
         visualization_height: int = 240,
         visualization_width: int = 240,
         goal_visible_steps: int = GOAL_VISIBLE_STEPS,
+        environment_state: bool = True,
         render_mode: str = "rgb_array",
     ):
         super().__init__()
@@ -93,8 +95,11 @@ class HiddenGoalMazeEnv(gym.Env):
             raise ValueError(f"The maze has one camera, {CAMERA!r}; got {list(cameras)}.")
         if goal_visible_steps < 1:
             raise ValueError(f"goal_visible_steps must be at least 1, got {goal_visible_steps}.")
+        if not environment_state and not cameras:
+            raise ValueError("Without environment_state the goal is only seen through the camera: give cameras=['top'].")
         self.cameras = list(cameras)
         self.goal_visible_steps = goal_visible_steps
+        self.environment_state = environment_state
         self.render_mode = render_mode
         self.task = TASK_NAME
         self.task_description = TASK_DESCRIPTION
@@ -121,10 +126,9 @@ class HiddenGoalMazeEnv(gym.Env):
         self._target_site = self._maze_env.target_site_id
         self._target_rgba = model.site_rgba[self._target_site].copy()
 
-        observation = {
-            "agent_pos": spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float64),
-            "environment_state": spaces.Box(-np.inf, np.inf, shape=(3,), dtype=np.float64),
-        }
+        observation = {"agent_pos": spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float64)}
+        if environment_state:
+            observation["environment_state"] = spaces.Box(-np.inf, np.inf, shape=(3,), dtype=np.float64)
         if self.cameras:
             image = spaces.Box(0, 255, shape=(observation_height, observation_width, 3), dtype=np.uint8)
             observation["pixels"] = spaces.Dict({CAMERA: image})
@@ -141,8 +145,9 @@ class HiddenGoalMazeEnv(gym.Env):
         return self._t < self.goal_visible_steps
 
     def _observation(self) -> dict:
-        shown = np.r_[self.goal, 1.0] if self.goal_visible else np.zeros(3)
-        observation = {"agent_pos": self._ball.copy(), "environment_state": shown}
+        observation = {"agent_pos": self._ball.copy()}
+        if self.environment_state:
+            observation["environment_state"] = np.r_[self.goal, 1.0] if self.goal_visible else np.zeros(3)
         if self.cameras:
             observation["pixels"] = {CAMERA: self._render_frame()}
         return observation
