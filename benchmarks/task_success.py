@@ -49,8 +49,8 @@ lerobot-eval each, merged in seed order; the same numbers for any W, though not 
 seeds, whose policy draws carry over from batch to batch). Default 1: one lerobot-eval, as the committed rows.
 
 --save-every N writes a checkpoint every N steps; --curve evaluates each one as well (a learning curve: success
-against optimizer steps and training wall time, benchmarks/results/curve_<task>_<policy>_<steps>steps.json, each
-point written as it comes). --resume continues an interrupted run (a long run split over several calls) at its own --steps
+against optimizer steps and training wall time, benchmarks/results/curve_<task>_<policy>_<steps>steps.json, the
+latest checkpoint first, each point written as it comes). --resume continues an interrupted run (a long run split over several calls) at its own --steps
 with lerobot-train's own --resume from its last checkpoint: same data order, weights, optimizer moments and one
 learning-rate schedule; then the evaluations that are missing. --curve --evaluate-saved evaluates the checkpoints
 the run has saved so far without training (beside the training run, or after it was interrupted), and the run's
@@ -186,7 +186,8 @@ def run_name(args: argparse.Namespace) -> str:
 
 def run(args: argparse.Namespace) -> dict:
     """Record (once per task), train, evaluate; returns the row of the final checkpoint. With --curve, every
-    checkpoint (one each --save-every steps) is evaluated too, each point written to the curve file as it comes.
+    checkpoint (one each --save-every steps) is evaluated too, the latest first, each point written to the curve file
+as it comes.
     With --eval-bridge-steps N, only evaluates the pair's finished run with N bridge steps. With --evaluate-saved,
     only evaluates the curve's checkpoints saved so far, and returns None unless the run has finished."""
     task, policy, episodes, steps, work, cameras = args.task, args.policy, args.episodes, args.steps, args.work, args.cameras
@@ -311,12 +312,12 @@ def run(args: argparse.Namespace) -> dict:
                 "eval_seconds": round(seconds)}
 
     points = []
-    if args.curve:  # every checkpoint, each point written as it comes
+    if args.curve:  # every checkpoint, the latest first, each point written (in step order) as it comes
         curve_file = RESULTS / f"curve_{task}_{name}_{steps}steps.json"
         points = json.loads(curve_file.read_text())["points"] if curve_file.exists() else []
-        for step in saved_checkpoints(train_dir):
+        for step in sorted(saved_checkpoints(train_dir), reverse=True):
             if step not in {p["step"] for p in points}:
-                points.append(evaluate(step))
+                points = sorted([*points, evaluate(step)], key=lambda p: p["step"])
                 curve_file.write_text(json.dumps({**row, "save_every": args.save_every, "points": points,
                                                   "machine": machine()}, indent=2) + "\n")
     final = next((p for p in points if p["step"] == steps), None)

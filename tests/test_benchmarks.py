@@ -242,16 +242,16 @@ def test_training_clock_counts_each_segment_up_to_its_last_checkpoint(tmp_path):
 
 
 def test_evaluate_saved_evaluates_only_the_curve_points_missing_and_writes_no_row(tmp_path, monkeypatch, capsys):
-    """A 10-step ACT curve run interrupted after saving steps 2 and 4, step 2 already on the curve: --evaluate-saved
-    runs lerobot-eval once, on step 4's weights, adds that point, trains nothing and writes no result row; a run
-    with no checkpoint yet is refused before anything is recorded."""
+    """A 10-step ACT curve run interrupted after saving steps 2, 4 and 6, step 2 already on the curve: --evaluate-saved
+    runs lerobot-eval on step 6's weights, then step 4's (the latest first), adds those points in step order, trains
+    nothing and writes no result row; a run with no checkpoint yet is refused before anything is recorded."""
     from benchmarks import task_success
 
     work, results = tmp_path / "work", tmp_path / "results"
     (work / "data_transfer_cube_50" / "meta").mkdir(parents=True)
     (work / "data_transfer_cube_50" / "meta" / "info.json").write_text("{}")
     train_dir = work / "train_transfer_cube_act"
-    for step, saved_at in [(2, 130.0), (4, 160.0)]:
+    for step, saved_at in [(2, 130.0), (4, 160.0), (6, 190.0)]:
         _checkpoint(train_dir, step, saved_at)
     (work / "train_transfer_cube_act_segments.json").write_text(json.dumps([100.0]))
     results.mkdir()
@@ -264,15 +264,17 @@ def test_evaluate_saved_evaluates_only_the_curve_points_missing_and_writes_no_ro
     argv = ["--task", "transfer_cube", "--policy", "act", "--steps", "10", "--save-every", "2", "--curve",
             "--work", str(work)]
     task_success.main([*argv, "--evaluate-saved"])
-    assert [stage for stage, _ in stages] == ["eval"]
-    assert any(str(train_dir / "checkpoints" / "000004" / "pretrained_model") in arg for arg in stages[0][1])
+    assert [stage for stage, _ in stages] == ["eval", "eval"]
+    for (_, command), step in zip(stages, ["000006", "000004"], strict=True):
+        assert any(str(train_dir / "checkpoints" / step / "pretrained_model") in arg for arg in command)
     points = json.loads(curve.read_text())["points"]
-    assert [(p["step"], p["train_seconds"], p["success_percent"]) for p in points] == [(2, 30, 10.0), (4, 60, 40.0)]
+    assert [(p["step"], p["train_seconds"], p["success_percent"]) for p in points] == [
+        (2, 30, 10.0), (4, 60, 40.0), (6, 90, 40.0)]
     assert sorted(p.name for p in results.iterdir()) == [curve.name]
     assert "evaluated the saved checkpoints" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="has no saved checkpoint to evaluate yet"):
         task_success.main([*argv, "--evaluate-saved", "--work", str(tmp_path / "empty")])
-    assert len(stages) == 1  # refused before recording any data
+    assert len(stages) == 2  # refused before recording any data
 
 
 def test_task_success_refuses_bridge_steps_without_a_bridge(capsys):
