@@ -46,6 +46,21 @@ def test_y_t_reads_exactly_the_frames_of_its_window(window_policy_and_dataset):
         assert (y[:, 9] - ssm(x)[:, 9]).abs().max() > 1e-3  # the full-history context differs
 
 
+@pytest.mark.parametrize("variant", [{}, {"markovian": True}, {"history_window_frames": K, "history_window_stride": S}],
+                         ids=["full-history", "markovian", "window"])
+def test_y_at_chosen_steps_is_y_of_the_whole_pass_there(reach_dataset_root, variant):
+    """The training loss asks y_t only at the steps its head's losses are taken at (``context(x, at)``): the same
+    values as the whole pass gives at those steps, for the full history and both baselines."""
+    cfg = config_for(reach_dataset_root, **variant)
+    policy = ChronosPolicy(cfg)
+    _, obs, _ = _observations(policy, episode_dataset(reach_dataset_root, cfg), [0, 4])
+    with torch.no_grad():
+        x = policy.model.tokenizer(obs)
+        rows, steps = torch.tensor([1, 0, 1, 0, 1]), torch.tensor([0, 3, 4, 9, 11])
+        torch.testing.assert_close(policy.model.context(x, (rows, steps)), policy.model.context(x)[rows, steps],
+                                   rtol=1e-5, atol=1e-6)
+
+
 def test_an_observation_older_than_the_window_cannot_change_the_chunk_and_one_inside_can(window_policy_and_dataset):
     """Two rollouts of the same episode and noise, the observation at step 3 changed in the second: the chunk generated
     at step t differs exactly where 3 is a frame of t's window (t = 3, 5, 7), and is bit-identical elsewhere, at t >= 8

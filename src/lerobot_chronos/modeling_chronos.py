@@ -113,26 +113,21 @@ def action_chunks(actions: Tensor, valid: Tensor, horizon: int) -> Tensor:
     )  # (B, T, H, A)
 
 
-def window_context(ssm: nn.Module, x: Tensor, frames: int, stride: int) -> Tensor:
-    """y_t of the window policy (eq. window_policy) at every step: ``ssm`` from the zero state over the tokens of the
-    steps t - (k-1)s, ..., t - s, t (k = ``frames``, s = ``stride``), its output at t; x (B, T, d) -> (B, T, d).
+def window_context(ssm: nn.Module, x: Tensor, frames: int, stride: int, rows: Tensor, steps: Tensor) -> Tensor:
+    """y_t of the window policy (eq. window_policy) at the steps ``steps`` of the episodes ``rows`` (both (m,)):
+    ``ssm`` from the zero state over the tokens of the steps t - (k-1)s, ..., t - s, t (k = ``frames``,
+    s = ``stride``), its output at t; x (B, T, d) -> (m, d).
 
     Frames before the episode start are skipped (``ChronosConfig.history_window_frames``): step t reads
     n = min(k, t // s + 1) frames. The steps are grouped by n, and each group runs as one batch of windows.
     """
-    b, l, d = x.shape
-    pieces = []
-    for n in range(1, frames + 1):
-        first = (n - 1) * stride  # the first step whose window holds n frames
-        if first >= l:
-            break
-        stop = min(n * stride if n < frames else l, l)
-        steps = torch.arange(first, stop, device=x.device)  # (m,)
-        index = steps[:, None] - stride * torch.arange(n - 1, -1, -1, device=x.device)  # (m, n) oldest frame first
-        windows = x[:, index]  # (B, m, n, d)
-        y = ssm(windows.flatten(0, 1))[:, -1]  # (B * m, n, d) -> (B * m, d), the output at t
-        pieces.append(y.view(b, len(steps), d))  # (B, m, d)
-    return torch.cat(pieces, dim=1)  # (B, T, d), the groups in order of t
+    y = x.new_empty(len(steps), x.shape[-1])
+    held = torch.clamp(steps // stride + 1, max=frames)  # (m,) n of each step
+    for n in held.unique().tolist():
+        group = (held == n).nonzero().flatten()  # (m_n,)
+        index = steps[group, None] - stride * torch.arange(n - 1, -1, -1, device=x.device)  # (m_n, n) oldest first
+        y[group] = ssm(x[rows[group, None], index])[:, -1]  # (m_n, n, d) -> (m_n, d), the output at t
+    return y
 
 
 class HistoryCondition(nn.Module):
@@ -195,16 +190,22 @@ class ChronosModel(nn.Module):
         if config.use_bridge:
             self.field = AccelerationField(action_dim, config.chunk_size, config.token_dim, config.bridge_hidden_dim)
 
-    def context(self, x: Tensor) -> Tensor:
+    def context(self, x: Tensor, at: tuple[Tensor, Tensor] | None = None) -> Tensor:
         """y = S(x) (B, T, d) over the whole episode from the zero state, causal; with ``markovian``, each step's
         token alone from the zero state (eq. markov_policy); with ``history_window_frames``, each step's window of
-        k frames from the zero state (eq. window_policy, ``window_context``)."""
+        k frames from the zero state (eq. window_policy, ``window_context``). ``at`` = (rows, steps), both (m,):
+        y at those steps only, (m, d), for the steps the head's losses are taken at (the baselines then compute
+        nothing else)."""
         cfg = self.config
+        if at is None:
+            grid = torch.cartesian_prod(torch.arange(x.shape[0]), torch.arange(x.shape[1])).to(x.device)
+            return self.context(x, (grid[:, 0], grid[:, 1])).view_as(x)
+        rows, steps = at
         if cfg.markovian:
-            return self.ssm(x.reshape(-1, 1, x.shape[-1])).view_as(x)  # (B * T, 1, d) -> (B, T, d)
+            return self.ssm(x[rows, steps][:, None])[:, 0]  # (m, 1, d) -> (m, d)
         if cfg.history_window_frames is not None:
-            return window_context(self.ssm, x, cfg.history_window_frames, cfg.history_window_stride)
-        return self.ssm(x)
+            return window_context(self.ssm, x, cfg.history_window_frames, cfg.history_window_stride, rows, steps)
+        return self.ssm(x)[rows, steps]
 
     def refine(self, q0: Tensor, x: Tensor) -> Tensor:
         """B_psi(q_0, x_t): integrate the learned acceleration field from (q_0, v=0) (eq. symplectic_euler)."""
@@ -242,18 +243,19 @@ class ChronosModel(nn.Module):
         observations: key -> (B, T, ...); chunks: (B, T, H, A) expert chunks q*_t; valid: (B, T);
         draws: the steps whose head losses are taken, their weights and their random draws (training_noise.py);
         image_features: camera key -> cached F_t (B, T, M, d_f) for the cameras not in ``observations``.
-        The tokenizer, the SSM and c_t run over every step; the head's losses are taken at ``draws.steps`` only, and
-        each of those steps back-propagates through the whole history before it (eq. full_temporal_gradient), or
-        through its window's frames alone with ``ChronosConfig.history_window_frames``.
+        The tokenizer and the full-history SSM run over every step; y_t, c_t and the head's losses are taken at
+        ``draws.steps`` only (the window and the Markovian baselines run their SSM for those steps alone), and each
+        of those steps back-propagates through the whole history before it (eq. full_temporal_gradient), or through
+        its window's frames alone with ``ChronosConfig.history_window_frames``.
         The ablations (``ChronosConfig.action_generator``, ``use_bridge``) replace L_IMLE by the regression loss
         d(G(0, c_t), q*_t), drop the bridge's terms, or take the denoising head's loss alone.
         """
         cfg = self.config
         x = self.tokenizer(observations, image_features)  # (B, T, d)
-        y = self.context(x)  # (B, T, d), causal: padded steps after L do not reach valid outputs
-        c = self.condition(y, x)  # (B, T, d_c)
-        taken = draws.steps
-        x_v, c_v, q_star = x[valid][taken], c[valid][taken], chunks[valid][taken]  # (m, d), (m, d_c), (m, H, A)
+        rows, steps = (index[draws.steps] for index in valid.nonzero(as_tuple=True))  # (m,): the valid steps taken
+        y_v = self.context(x, (rows, steps))  # (m, d), causal: padded steps after L do not reach valid outputs
+        x_v, q_star = x[rows, steps], chunks[rows, steps]  # (m, d), (m, H, A)
+        c_v = self.condition(y_v, x_v)  # (m, d_c)
 
         def expected(per_step: Tensor) -> Tensor:
             """The per-step losses (m,) weighted into the mean over all valid steps (eq. trajectory_loss_sum)."""
