@@ -137,7 +137,7 @@ def test_record_episode_keeps_the_token_and_context_of_every_control_step(thread
 
 
 @pytest.mark.parametrize(
-    ("task", "policy"), [("put_back", "act"), ("hidden_goal_maze", "chronos"), ("transfer_cube", "diffusion")]
+    ("task", "policy"), [("put_back", "act"), ("hidden_goal_maze", "act"), ("transfer_cube", "diffusion")]
 )
 def test_task_success_from_pixels_is_refused_where_it_has_no_stock_env_or_policy(task, policy, capsys):
     from benchmarks import task_success
@@ -145,7 +145,7 @@ def test_task_success_from_pixels_is_refused_where_it_has_no_stock_env_or_policy
     with pytest.raises(SystemExit) as done:
         task_success.main(["--task", task, "--policy", policy, "--cameras", "top"])
     message = ("--cameras runs ['insertion', 'transfer_cube'] with --policy chronos or act, and put_back, "
-               "put_back_long, swap with --policy chronos")
+               "put_back_long, swap, hidden_goal_maze with --policy chronos")
     assert done.value.code == 2 and message in capsys.readouterr().err
 
 
