@@ -23,6 +23,7 @@ from pathlib import Path
 
 import datasets
 from lerobot.datasets import LeRobotDataset
+from lerobot.utils.constants import OBS_IMAGES
 from tqdm import tqdm
 
 from lerobot_chronos.staging import staged_directory
@@ -167,6 +168,18 @@ def record_episodes(
         failed_seeds=failed,
         seconds=time.perf_counter() - start,
     )
+
+
+def camera_features(cameras: Sequence[str], image_height: int, image_width: int, video: bool) -> dict[str, dict]:
+    """The LeRobotDataset features of the cameras, ``observation.images.<camera>``: PNG images, or video."""
+    return {
+        f"{OBS_IMAGES}.{camera}": {
+            "dtype": "video" if video else "image",
+            "shape": (image_height, image_width, 3),
+            "names": ["height", "width", "channel"],
+        }
+        for camera in cameras
+    }
 
 
 def check_video(video: bool, cameras: Sequence[str]) -> None:

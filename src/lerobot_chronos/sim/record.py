@@ -60,6 +60,7 @@ from lerobot_chronos.sim.aloha_tasks import TASKS, get_task
 from lerobot_chronos.sim.dataset_writer import (
     RecordSummary,
     add_recorder_arguments,
+    camera_features,
     check_video,
     record_episodes,
     recorder_kwargs,
@@ -90,13 +91,7 @@ def dataset_features(
             "shape": (task.env_state_dim,),
             "names": task.env_state_names,
         }
-    for camera in cameras:
-        features[f"{OBS_IMAGES}.{camera}"] = {
-            "dtype": "video" if video else "image",
-            "shape": (image_height, image_width, 3),
-            "names": ["height", "width", "channel"],
-        }
-    return features
+    return {**features, **camera_features(cameras, image_height, image_width, video)}
 
 
 def record_dataset(

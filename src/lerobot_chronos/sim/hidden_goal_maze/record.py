@@ -36,6 +36,7 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 from lerobot_chronos.sim.dataset_writer import (
     RecordSummary,
     add_recorder_arguments,
+    camera_features,
     check_video,
     record_episodes,
     recorder_kwargs,
@@ -72,13 +73,7 @@ def dataset_features(
     }
     if environment_state:
         features[OBS_ENV_STATE] = {"dtype": "float32", "shape": (3,), "names": list(ENV_STATE_NAMES)}
-    for camera in cameras:
-        features[f"{OBS_IMAGES}.{camera}"] = {
-            "dtype": "video" if video else "image",
-            "shape": (image_height, image_width, 3),
-            "names": ["height", "width", "channel"],
-        }
-    return features
+    return {**features, **camera_features(cameras, image_height, image_width, video)}
 
 
 def record_dataset(
