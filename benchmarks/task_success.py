@@ -54,7 +54,8 @@ latest checkpoint first, each point written as it comes). --resume continues an 
 with lerobot-train's own --resume from its last checkpoint: same data order, weights, optimizer moments and one
 learning-rate schedule; then the evaluations that are missing. --curve --evaluate-saved evaluates the checkpoints
 the run has saved so far without training (beside the training run, or after it was interrupted), and the run's
-own evaluations later skip them. Training seconds count each segment up to its last
+own evaluations later skip them. A curve stopped after its first point (the final checkpoint) gives the row with
+--resume and no --curve, that checkpoint not evaluated again. Training seconds count each segment up to its last
 checkpoint (work lost to an interruption is not counted). --extend trains a finished run on to a larger --steps;
 LeRobot fits the cosine schedule to the new total, so the learning rate restarts from that longer curve's value at
 the resumed step (a warm restart); the row adds the earlier rows' training seconds.
@@ -311,16 +312,17 @@ as it comes.
                 **({k: smoothness[k] for k in ("mean_abs_jerk", "chunk_jump")} if args.smoothness else {}),
                 "eval_seconds": round(seconds)}
 
-    points = []
+    # A curve's points so far: its final point, once evaluated, is the row's without --curve too (a curve stopped
+    # after its first point, the latest checkpoint, gives the row without evaluating that checkpoint again).
+    curve_file = RESULTS / f"curve_{task}_{name}_{steps}steps.json"
+    points = json.loads(curve_file.read_text())["points"] if curve_file.exists() else []
     if args.curve:  # every checkpoint, the latest first, each point written (in step order) as it comes
-        curve_file = RESULTS / f"curve_{task}_{name}_{steps}steps.json"
-        points = json.loads(curve_file.read_text())["points"] if curve_file.exists() else []
         for step in sorted(saved_checkpoints(train_dir), reverse=True):
             if step not in {p["step"] for p in points}:
                 points = sorted([*points, evaluate(step)], key=lambda p: p["step"])
                 curve_file.write_text(json.dumps({**row, "save_every": args.save_every, "points": points,
                                                   "machine": machine()}, indent=2) + "\n")
-    final = next((p for p in points if p["step"] == steps), None)
+    final = next((p for p in points if p["step"] == steps and (not args.smoothness or "mean_abs_jerk" in p)), None)
     if final is None and args.evaluate_saved:  # the run has not reached its last step: its curve so far
         print(f"evaluated the saved checkpoints: {curve_file}")
         return None

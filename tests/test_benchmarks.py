@@ -277,6 +277,34 @@ def test_evaluate_saved_evaluates_only_the_curve_points_missing_and_writes_no_ro
     assert len(stages) == 2  # refused before recording any data
 
 
+def test_a_finished_curve_run_resumed_without_curve_takes_its_final_point_as_the_row(tmp_path, monkeypatch):
+    """A 10-step ACT curve run stopped after its first point (the latest checkpoint, step 10): --resume without
+    --curve trains nothing, evaluates nothing, and writes the row with that point's success and seconds."""
+    from benchmarks import task_success
+
+    work, results = tmp_path / "work", tmp_path / "results"
+    (work / "data_transfer_cube_50" / "meta").mkdir(parents=True)
+    (work / "data_transfer_cube_50" / "meta" / "info.json").write_text("{}")
+    train_dir = work / "train_transfer_cube_act"
+    for step, saved_at in [(5, 130.0), (10, 160.0)]:
+        _checkpoint(train_dir, step, saved_at)
+    (train_dir / "checkpoints" / "last").symlink_to("000010")
+    (train_dir / "checkpoints" / "000010" / "pretrained_model").mkdir()
+    (train_dir / "checkpoints" / "000010" / "pretrained_model" / "train_config.json").write_text(json.dumps({"steps": 10}))
+    (work / "train_transfer_cube_act_segments.json").write_text(json.dumps([100.0]))
+    results.mkdir()
+    (results / "curve_transfer_cube_act_10steps.json").write_text(json.dumps(
+        {"points": [{"step": 10, "train_seconds": 60, "success_percent": 30.0, "eval_seconds": 7}]}))
+    stages = []
+    monkeypatch.setattr(task_success, "RESULTS", results)
+    monkeypatch.setattr(task_success, "run_stage", lambda stage, command, log: stages.append(stage) or 5.0)
+    task_success.main(["--task", "transfer_cube", "--policy", "act", "--steps", "10", "--save-every", "5", "--resume",
+                       "--work", str(work)])
+    assert stages == []
+    row = json.loads((results / "transfer_cube_act_10steps.json").read_text())
+    assert row["success_percent"] == 30.0 and row["seconds"]["train"] == 60 and row["seconds"]["eval"] == 7
+
+
 def test_task_success_refuses_bridge_steps_without_a_bridge(capsys):
     from benchmarks import task_success
 
