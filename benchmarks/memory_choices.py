@@ -14,12 +14,14 @@ PATH is any LeRobot policy checkpoint (Chronos, ACT, Diffusion, ...) trained on 
 on its top camera (the env then renders it as the hub-format recording does; the choices are read from the object
 poses, which such a policy does not read).
 Episode ``seed`` uses the scene of ``reset(seed=seed)`` and ``torch.manual_seed(seed)``, so a run repeats exactly.
+``benchmarks.smoothness`` reads the same choices on ``lerobot-eval``'s own episodes (``CHOICES``, ``outcome``).
 """
 
 import argparse
 from collections import Counter
+from collections.abc import Callable
+from typing import NamedTuple
 
-import gymnasium as gym
 import numpy as np
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.factory import get_policy_class, make_pre_post_processors
@@ -31,10 +33,10 @@ from lerobot_chronos.sim.memory_tasks import PUT_BACK_PADS, SWAP_PADS, nearest_p
 MOVED = 0.02  # a block this far (metres) from where it was has been picked up
 
 
-def put_back_chosen(env: gym.Env, observations: list[dict]) -> list[str]:
+def put_back_chosen(scenes: list[np.ndarray]) -> list[str]:
     """The pad of origin the block ends nearest; no choice if it never reached the middle pad (nothing to
     remember yet) or ends nearest it."""
-    pads = [nearest_pad(np.asarray(o["environment_state"][:2]), PUT_BACK_PADS) for o in observations]
+    pads = [nearest_pad(poses[:2], PUT_BACK_PADS) for poses in scenes]
     return [pads[-1]] if "middle" in pads and pads[-1] != "middle" else []
 
 
@@ -44,11 +46,11 @@ def resting_pad(pose: np.ndarray) -> str | None:
     return pad if stands_on(pose[:3], SWAP_PADS[pad]) else None
 
 
-def swap_chosen(env: gym.Env, observations: list[dict]) -> list[str]:
+def swap_chosen(scenes: list[np.ndarray]) -> list[str]:
     """At each arrival at the aliased scene (red resting on the buffer, blue on pad P), the pad the policy
     takes red to have started on: the empty pad if it moves blue next (red's first move is behind), P if it
     moves red (blue's move is behind)."""
-    poses = np.array([o["environment_state"] for o in observations])
+    poses = np.array(scenes)
     red, blue = poses[:, 0:7], poses[:, 7:14]
     choices, arrived = [], False
     for t in range(len(poses)):
@@ -66,13 +68,31 @@ def swap_chosen(env: gym.Env, observations: list[dict]) -> list[str]:
     return choices
 
 
-def maze_chosen(env: gym.Env, observations: list[dict]) -> list[str]:
+def maze_chosen(scenes: list[int | None]) -> list[str]:
     """The arm the ball ends in; no choice outside the arms."""
-    arm = env.unwrapped.current_arm()
-    return [] if arm is None else [GOAL_NAMES[arm]]
+    return [] if scenes[-1] is None else [GOAL_NAMES[scenes[-1]]]
 
 
-CHOSEN = {"put_back": put_back_chosen, "put_back_long": put_back_chosen, "swap": swap_chosen, "hidden_goal_maze": maze_chosen}  # the choices made
+class ChoiceReader(NamedTuple):
+    scene: str  # the env's method that returns what a choice is read from, at this step
+    chosen: Callable[[list], list[str]]  # one episode's scenes (after the reset and after every step) -> its choices
+
+
+CHOICES = {
+    "put_back": ChoiceReader("object_poses", put_back_chosen),
+    "put_back_long": ChoiceReader("object_poses", put_back_chosen),
+    "swap": ChoiceReader("object_poses", swap_chosen),
+    "hidden_goal_maze": ChoiceReader("current_arm", maze_chosen),
+}
+
+
+def outcome(success: bool, target: str, chosen: list[str]) -> str:
+    """An episode's line of the choice analysis."""
+    if success:
+        return "success"
+    if not chosen:
+        return "no choice made"
+    return "right choice, not completed" if set(chosen) == {target} else "wrong choice"
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -84,18 +104,16 @@ def main(argv: list[str] | None = None) -> None:
     policy = get_policy_class(PreTrainedConfig.from_pretrained(args.policy).type).from_pretrained(args.policy)
     policy.eval()
     pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
-    task, chosen_by = TASKS[args.task], CHOSEN[args.task]
+    task, reader = TASKS[args.task], CHOICES[args.task]
     env = task.make_env(policy_cameras(policy.config))
     outcomes = Counter()
     for seed in range(args.seeds[0], args.seeds[1] + 1):
-        observations, success = run_episode(policy, pre, post, env, seed)
-        target, chosen = task.remembered(env, seed), chosen_by(env, observations)
-        if success:
-            outcomes["success"] += 1
-        elif not chosen:
-            outcomes["no choice made"] += 1
-        else:
-            outcomes["right choice, not completed" if set(chosen) == {target} else "wrong choice"] += 1
+        scenes = []
+        scene = getattr(env.unwrapped, reader.scene)
+        _, success = run_episode(policy, pre, post, env, seed, on_step=lambda: scenes.append(scene()))
+        scenes.append(scene())  # the scene the episode ended in
+        target, chosen = task.remembered(env, seed), reader.chosen(scenes)
+        outcomes[outcome(success, target, chosen)] += 1
         print(f"seed {seed}: must choose {target}, chose {', '.join(chosen) or 'nothing'}, success {success}")
     print(dict(outcomes))
 

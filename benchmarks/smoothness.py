@@ -1,6 +1,9 @@
 """Success and smoothness of every evaluated episode: ``lerobot-eval``'s own rollouts, with the executed actions
 and (for Chronos) every generated chunk kept, reduced by ``lerobot_chronos.smoothness`` to the mean absolute jerk
-and the chunk-boundary jump of each episode, beside its success.
+and the chunk-boundary jump of each episode, beside its success. On a memory task (put_back, put_back_long, swap,
+hidden_goal_maze) each episode's choice as well (``benchmarks.memory_choices``: what it had to remember, what it
+chose, and its line of the choice analysis), read from the sub-envs' object poses, which a camera-only policy
+does not observe.
 
 It takes ``lerobot-eval``'s flags: any ``lerobot-eval`` command line runs here with ``lerobot-eval`` replaced by
 ``python -m benchmarks.smoothness``, and ``--policy.*`` flags override the checkpoint's config as they do there
@@ -22,6 +25,7 @@ normalisation mode, so that policies trained on the same data compare on one sca
 import json
 import logging
 import sys
+from collections import Counter
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -38,6 +42,9 @@ from lerobot.utils.import_utils import register_third_party_plugins
 from lerobot.utils.random_utils import set_seed
 from lerobot.utils.utils import init_logging
 
+from benchmarks.memory_choices import CHOICES, outcome
+from benchmarks.rollouts import TASKS
+from lerobot_chronos.sim.hidden_goal_maze.env import GOAL_NAMES
 from lerobot_chronos.smoothness import chunk_boundary_jump, mean_absolute_jerk, normalise_actions
 
 RESULT_FILE = "smoothness.json"
@@ -78,12 +85,44 @@ def action_statistics(postprocessor) -> tuple[torch.Tensor, torch.Tensor]:
     raise KeyError(f"The postprocessor has no `{ACTION}` statistics to normalise executed actions with.")
 
 
+class ChoiceRecorder:
+    """``rollout``'s render_callback on a memory task (called after the reset and after every step): each sub-env's
+    scene (``memory_choices.CHOICES``), and after the reset what its episode must remember."""
+
+    def __init__(self, task: str, seeds: list[int]):
+        self.task, self.seeds = task, seeds
+        self.scenes: list[list] | None = None
+        self.targets: list[str] = []
+
+    def __call__(self, env) -> None:
+        scenes = env.call(CHOICES[self.task].scene)  # one per sub-env, synchronous or not
+        if self.scenes is None:  # just reset with self.seeds
+            self.scenes = [[] for _ in scenes]
+            self.targets = ([GOAL_NAMES[arm] for arm in env.get_attr("goal_arm")] if self.task == "hidden_goal_maze"
+                            else [TASKS[self.task].remembered(None, seed) for seed in self.seeds])
+        for episode, scene in zip(self.scenes, scenes, strict=True):
+            episode.append(scene)
+
+    def of_episode(self, row: int, last_step: int, success: bool) -> dict:
+        """The choice of batch row ``row``, whose episode ended at step ``last_step`` (its scenes up to just after
+        that step)."""
+        target, chosen = self.targets[row], CHOICES[self.task].chosen(self.scenes[row][: last_step + 2])
+        return {"must_choose": target, "chose": chosen, "choice": outcome(success, target, chosen)}
+
+
+def memory_task(env_cfg) -> str | None:
+    """The memory task an eval env config runs (its choices are read), or None."""
+    task = "hidden_goal_maze" if env_cfg.type == "hidden_goal_maze" else getattr(env_cfg, "task", None)
+    return task if env_cfg.type in ("chronos_aloha", "hidden_goal_maze") and task in CHOICES else None
+
+
 def smoothness_from_rollout(
-    rollout_data: dict, chunks: ChunkRecorder, action_mean: torch.Tensor, action_std: torch.Tensor
+    rollout_data: dict, chunks: ChunkRecorder, action_mean: torch.Tensor, action_std: torch.Tensor,
+    choices: ChoiceRecorder | None = None,
 ) -> list[dict]:
     """One dict per episode of a batched ``lerobot_eval.rollout``: success and sum of rewards as ``eval_policy``
     counts them, steps executed, mean absolute jerk of the executed actions and chunk-boundary jump of the
-    generated chunks (``lerobot_chronos.smoothness``; None where undefined)."""
+    generated chunks (``lerobot_chronos.smoothness``; None where undefined), and with ``choices`` its choice."""
     done = rollout_data["done"]  # (B, S), cumulative
     n_steps = done.shape[1]
     done_indices = torch.argmax(done.to(int), dim=1)  # (B,) the first done step
@@ -101,24 +140,28 @@ def smoothness_from_rollout(
             "steps": last + 1,
             "mean_abs_jerk": mean_absolute_jerk(executed),
             "chunk_jump": None if episode_chunks is None else chunk_boundary_jump(*episode_chunks),
+            **({} if choices is None else choices.of_episode(row, last, bool(successes[row]))),
         })
     return episodes
 
 
 def evaluate(env, policy, env_preprocessor, env_postprocessor, preprocessor, postprocessor, n_episodes: int,
-             start_seed: int | None) -> list[dict]:
+             start_seed: int | None, task: str | None = None) -> list[dict]:
     """``n_episodes`` episodes in batches of the vector env's size, seeded as ``lerobot_eval.eval_policy`` seeds
-    them; each episode's dict from ``smoothness_from_rollout`` plus its index and seed."""
+    them; each episode's dict from ``smoothness_from_rollout`` plus its index and seed; on memory task ``task``
+    its choice too (read against the seed's scene)."""
+    if task is not None and start_seed is None:
+        raise ValueError(f"The choices of {task} are read against each episode's seed: give --seed.")
     mean, std = action_statistics(postprocessor)
     policy.eval()
     episodes = []
     for batch_ix in range(-(-n_episodes // env.num_envs)):
         seeds = None if start_seed is None else list(range(start_seed + batch_ix * env.num_envs,
                                                            start_seed + (batch_ix + 1) * env.num_envs))
-        chunks = ChunkRecorder()
+        chunks, choices = ChunkRecorder(), None if task is None else ChoiceRecorder(task, seeds)
         data = rollout(env, policy, env_preprocessor, env_postprocessor, preprocessor, postprocessor, seeds=seeds,
-                       predicted_latents_callback=chunks)
-        for row, episode in enumerate(smoothness_from_rollout(data, chunks, mean, std)):
+                       render_callback=choices, predicted_latents_callback=chunks)
+        for row, episode in enumerate(smoothness_from_rollout(data, chunks, mean, std, choices)):
             episodes.append({"episode_ix": len(episodes), "seed": None if seeds is None else seeds[row], **episode})
     return episodes[:n_episodes]
 
@@ -129,12 +172,15 @@ def _mean(values: list) -> float | None:
 
 
 def summary(episodes: list[dict]) -> dict:
-    """Success rate (percent, as lerobot-eval's pc_success) and the per-episode means of the two metrics."""
+    """Success rate (percent, as lerobot-eval's pc_success), the per-episode means of the two metrics, and on a
+    memory task the count of each line of the choice analysis."""
+    choices = Counter(e["choice"] for e in episodes if "choice" in e)
     return {
         "n_episodes": len(episodes),
         "pc_success": 100.0 * sum(e["success"] for e in episodes) / len(episodes),
         "mean_abs_jerk": _mean([e["mean_abs_jerk"] for e in episodes]),
         "chunk_jump": _mean([e["chunk_jump"] for e in episodes]),
+        **({"choices": dict(sorted(choices.items()))} if choices else {}),
     }
 
 
@@ -159,7 +205,7 @@ def evaluate_main(cfg: EvalPipelineConfig) -> dict:
         for task_group, tasks in envs.items():
             for task_id, env in tasks.items():
                 for episode in evaluate(env, policy, env_preprocessor, env_postprocessor, preprocessor, postprocessor,
-                                        cfg.eval.n_episodes, cfg.seed):
+                                        cfg.eval.n_episodes, cfg.seed, memory_task(cfg.env)):
                     episodes.append({"task_group": task_group, "task_id": task_id, **episode})
     close_envs(envs)
     result = {"command": " ".join(sys.argv), "units": "normalised actions (action mean/std), per control step",

@@ -35,7 +35,8 @@ steps apart at every step (S = 50 by default; K = 6 is LeRobot's pi05 MEM settin
 --ablation KEY trains one row of the paper's action-head ablation (lerobot_chronos.presets.ALOHA_ABLATIONS, e.g.
 regression, diffusion, no_bridge; rows chronos-<KEY>); --seed S another training seed (rows ...-seed<S>);
 --smoothness evaluates with benchmarks.smoothness (lerobot-eval's own rollouts and episode seeds, the executed
-actions kept) and adds the mean absolute jerk and the chunk-boundary jump to the row; --eval-bridge-steps N
+actions kept) and adds the mean absolute jerk and the chunk-boundary jump to the row, and on a memory task each
+line of the choice analysis (benchmarks.memory_choices, read on the same episodes); --eval-bridge-steps N
 evaluates the finished run again with N bridge integration steps (the same weights; rows ...-bridge<N>);
 --ablation-tables prints both tables from the rows evaluated with --smoothness, seeds pooled, with the paper's
 figure of each row beside ours (its setup and budget, not ours: for the ordering only):
@@ -309,7 +310,7 @@ as it comes.
         smoothness = json.loads((out / "smoothness.json").read_text())["overall"] if args.smoothness else {}
         return {"step": step, "train_seconds": None if seconds_to_step is None else round(seconds_to_step),
                 "success_percent": smoothness["pc_success"] if args.smoothness else success_rate(out),
-                **({k: smoothness[k] for k in ("mean_abs_jerk", "chunk_jump")} if args.smoothness else {}),
+                **{k: smoothness[k] for k in ("mean_abs_jerk", "chunk_jump", "choices") if k in smoothness},
                 "eval_seconds": round(seconds)}
 
     # A curve's points so far: its final point, once evaluated, is the row's without --curve too (a curve stopped
@@ -330,7 +331,7 @@ as it comes.
     return {
         **row,
         "success_percent": final["success_percent"],
-        **({k: final[k] for k in ("mean_abs_jerk", "chunk_jump")} if args.smoothness else {}),
+        **{k: final[k] for k in ("mean_abs_jerk", "chunk_jump", "choices") if k in final},
         "seconds": {"record": record_seconds, "cache": cache_seconds,
                     "train": round(earlier_seconds) if extend else final["train_seconds"],
                     "eval": final["eval_seconds"]},

@@ -482,3 +482,27 @@ def test_maze_recorder_cli_and_its_deprecated_name(tmp_path, capsys):
     new = LeRobotDataset(hidden_goal_maze_record.DEFAULT_REPO_ID, root=tmp_path / "new")
     old = LeRobotDataset(hidden_goal_maze_record.DEFAULT_REPO_ID, root=tmp_path / "old")
     np.testing.assert_array_equal(np.stack(new.hf_dataset[ACTION]), np.stack(old.hf_dataset[ACTION]))
+
+
+def test_choices_read_from_the_experts_episodes_are_what_they_remember(put_back_episodes, swap_episodes):
+    """benchmarks.memory_choices on the expert's own scenes: each episode chooses what its start scene says it must
+    remember; one that puts the block back elsewhere chose wrong; one stopped before the middle pad chose nothing."""
+    from benchmarks.memory_choices import outcome, put_back_chosen, swap_chosen
+
+    for episode in put_back_episodes:
+        scenes = list(episode.replay.env_states)
+        target = memory_tasks.put_back_origin(scenes[0])
+        assert put_back_chosen(scenes) == [target] and outcome(True, target, [target]) == "success"
+        assert put_back_chosen(scenes[:20]) == []  # the block has not reached the middle pad yet
+    first, other = put_back_episodes[0].replay.env_states, put_back_episodes[1].replay.env_states
+    elsewhere = [*first[: len(first) // 2], *other[-10:]]  # from origin 0 to the middle, ending on origin 1
+    target = memory_tasks.put_back_origin(first[0])
+    assert put_back_chosen(elsewhere) == [memory_tasks.put_back_origin(other[0])] != [target]
+    assert outcome(False, target, put_back_chosen(elsewhere)) == "wrong choice"
+    assert outcome(False, target, [target]) == "right choice, not completed"
+    assert outcome(False, target, []) == "no choice made"
+    for episode in swap_episodes:
+        scenes = list(episode.replay.env_states)
+        red_started_on = memory_tasks.swap_layout(scenes[0])[0]
+        # both arrivals at the aliased scene (red on the buffer, before blue's move and after it) choose red's pad
+        assert swap_chosen(scenes) == [red_started_on, red_started_on]

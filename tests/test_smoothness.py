@@ -86,3 +86,41 @@ def test_rollout_is_cut_at_each_episodes_end_and_counted_as_lerobot_eval_counts(
     assert episodes[0]["chunk_jump"] == pytest.approx(abs(12.0 - 4.0), abs=1e-9)  # c'_0 - c_2 = 12 - 2 * 2 * 2
     assert summary(episodes) == {"n_episodes": 2, "pc_success": 50.0,
                                  "mean_abs_jerk": pytest.approx(1.5, rel=1e-6), "chunk_jump": pytest.approx(8.0)}
+
+
+def test_choice_recorder_reads_each_sub_envs_scene_and_what_its_episode_remembers():
+    """On a vector env of two put_back envs and of two maze envs: the scenes after the reset and after each step
+    are the object poses the env observes (the ball's arm in the maze), the targets those of the seeds, and an
+    episode cut before the block reached the middle pad has made no choice."""
+    import gymnasium as gym
+    import numpy as np
+
+    from benchmarks.rollouts import TASKS
+    from benchmarks.smoothness import ChoiceRecorder, memory_task
+    from lerobot_chronos.sim.env_configs import GYM_ID, HIDDEN_GOAL_MAZE_GYM_ID, ChronosAlohaEnvConfig, HiddenGoalMazeEnvConfig
+    from lerobot_chronos.sim.hidden_goal_maze.env import GOAL_NAMES, goal_index
+
+    env = gym.vector.SyncVectorEnv([lambda: gym.make(GYM_ID, task="put_back")] * 2)
+    recorder = ChoiceRecorder("put_back", [3, 4])
+    observation, _ = env.reset(seed=[3, 4])
+    recorder(env)
+    observed = [observation["environment_state"]]
+    for _ in range(2):
+        observation, *_ = env.step(observation["agent_pos"].astype(np.float32))  # hold the arms still
+        recorder(env)
+        observed.append(observation["environment_state"])
+    env.close()
+    assert recorder.targets == [TASKS["put_back"].remembered(None, 3), TASKS["put_back"].remembered(None, 4)]
+    for row in range(2):
+        np.testing.assert_array_equal(np.stack(recorder.scenes[row]), np.stack([o[row] for o in observed]))
+    assert recorder.of_episode(1, 1, False) == {"must_choose": recorder.targets[1], "chose": [],
+                                                "choice": "no choice made"}
+    maze = gym.vector.SyncVectorEnv([lambda: gym.make(HIDDEN_GOAL_MAZE_GYM_ID)] * 2)
+    recorder = ChoiceRecorder("hidden_goal_maze", [5, 6])
+    maze.reset(seed=[5, 6])
+    recorder(maze)
+    maze.close()
+    assert recorder.targets == [GOAL_NAMES[goal_index(5)], GOAL_NAMES[goal_index(6)]] and recorder.scenes == [[None], [None]]
+    assert memory_task(ChronosAlohaEnvConfig(task="put_back_long")) == "put_back_long"
+    assert memory_task(ChronosAlohaEnvConfig(task="insertion")) is None
+    assert memory_task(HiddenGoalMazeEnvConfig()) == "hidden_goal_maze"

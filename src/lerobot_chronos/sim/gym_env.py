@@ -90,6 +90,11 @@ class ChronosAlohaEnv(gym.Env):
             observation["pixels"] = self._rig.render()
         return observation
 
+    def object_poses(self) -> np.ndarray:
+        """The objects' poses as ``environment_state`` observes them, whether or not this env observes them (the
+        benchmarks read a camera-only policy's choices from them)."""
+        return observe(self.aloha_task, self._env.physics)[1]
+
     def reset(self, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         scene_seed = seed if seed is not None else int(self.np_random.integers(2**31 - 1))
