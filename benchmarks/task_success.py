@@ -422,6 +422,39 @@ def table() -> str:
     return "\n".join(lines)
 
 
+CHOICE_LINES = ["success", "right choice, not completed", "wrong choice", "no choice made"]  # memory_choices.outcome
+
+
+def history_of(row: dict) -> str:
+    """What a Chronos row's policy sees of the past: the whole episode, a window (eq. window_policy), or nothing."""
+    flags = row["policy_flags"]
+    if flags.get("markovian"):
+        return "none (markovian)"
+    if "history_window_frames" in flags:
+        frames, stride = flags["history_window_frames"], flags["history_window_stride"]
+        return f"window of {frames} frames {stride} steps apart (span {(frames - 1) * stride})"
+    return "the whole episode"
+
+
+def memory_table() -> str:
+    """The memory tasks from the camera: Chronos with the whole history, a window and none, each with its success
+    (95% Wilson interval) and its episodes by line of the choice analysis (rows evaluated with --smoothness)."""
+    rows = sorted((r for r in result_rows() if r["task"] in CHANCE_LEVELS and r["policy"].startswith("chronos")
+                   and r["policy"].endswith("-top") and not in_ablation_tables(r)),
+                  key=lambda r: (r["task"], "markovian" in r["policy_flags"], "history_window_frames" in r["policy_flags"]))
+    lines = ["| task | chance | history | success | 95% Wilson | " + " | ".join(CHOICE_LINES[1:]) + " | steps | batch "
+             "| eval episodes (seeds) |", "|---|---:|---|---:|---:|---:|---:|---:|---:|---|---|"]
+    for r in rows:
+        successes, episodes = pooled([r])
+        low, high = wilson_interval(successes, episodes)
+        choices = [str(r["choices"].get(line, 0)) if "choices" in r else "-" for line in CHOICE_LINES[1:]]
+        lines.append(f"| {r['task']} | {100 * CHANCE_LEVELS[r['task']]:.0f}% | {history_of(r)} | "
+                     f"{r['success_percent']:.0f}% ({successes}/{episodes}) | {100 * low:.0f}-{100 * high:.0f}% | "
+                     f"{' | '.join(choices)} | {r['train_steps']} | {r['batch_size']} | "
+                     f"{r['eval_episodes']} ({r['eval_seeds'][0]}-{r['eval_seeds'][1]}) |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", choices=["transfer_cube", "insertion", "put_back", "put_back_long", "swap", "hidden_goal_maze"])
@@ -461,11 +494,16 @@ def main(argv: list[str] | None = None) -> None:
                         help="from pixels on LeRobot's camera setting (transfer_cube and insertion: chronos and act; "
                              f"{', '.join(CAMERA_MEMORY_TASKS)}: chronos)")
     parser.add_argument("--table", action="store_true", help="print the table of committed results and exit")
+    parser.add_argument("--memory-table", action="store_true",
+                        help="print the table of the memory tasks from the camera (history, success, choices) and exit")
     parser.add_argument("--ablation-tables", action="store_true",
                         help="print the ablation table and the bridge-steps table of --task at --steps and exit")
     args = parser.parse_args(argv)
     if args.table:
         print(table())
+        return
+    if args.memory_table:
+        print(memory_table())
         return
     if args.ablation_tables:
         if not args.task:

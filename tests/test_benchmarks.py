@@ -406,6 +406,36 @@ def test_ablation_tables_pool_seeds_and_keep_other_rows_out(tmp_path, monkeypatc
     assert "chronos-markovian" in listed and "chronos-bridge1" not in listed and "| diffusion |" in listed
 
 
+def test_memory_table_has_each_history_variant_from_the_camera_with_its_choices(tmp_path, monkeypatch):
+    """put_back_long from the camera: the whole history, the window and none, one line each with success, interval
+    and choice counts; a state-only row and an ACT row are not in it; a row evaluated without --smoothness shows
+    no counts."""
+    from benchmarks import task_success
+    from benchmarks.common import wilson_interval
+
+    def row(policy, flags, success, choices=None, task="put_back_long"):
+        r = {"task": task, "policy": policy, "policy_flags": flags, "success_percent": success, "eval_episodes": 50,
+             "eval_seeds": [1000, 1049], "train_steps": 4000, "batch_size": "2 episodes"}
+        if choices is not None:
+            r["choices"] = choices
+        (tmp_path / f"{task}_{policy}_4000steps.json").write_text(json.dumps(r))
+
+    monkeypatch.setattr(task_success, "RESULTS", tmp_path)
+    row("chronos-h100-top", {}, 96.0, {"success": 48, "right choice, not completed": 2})
+    row("chronos-h100-window6x50-top", {"history_window_frames": 6, "history_window_stride": 50}, 30.0,
+        {"success": 15, "right choice, not completed": 1, "wrong choice": 30, "no choice made": 4})
+    row("chronos-h100-markovian-top", {"markovian": True}, 34.0)
+    row("chronos", {}, 90.0, {"success": 45})  # state only
+    row("act-top", {}, 0.0, task="transfer_cube")
+    lines = task_success.memory_table().splitlines()
+    assert len(lines) == 5 and all(line.count("|") == lines[0].count("|") for line in lines)
+    low, high = wilson_interval(48, 50)
+    assert lines[2] == (f"| put_back_long | 33% | the whole episode | 96% (48/50) | {100 * low:.0f}-{100 * high:.0f}% "
+                        "| 2 | 0 | 0 | 4000 | 2 episodes | 50 (1000-1049) |")
+    assert "| window of 6 frames 50 steps apart (span 250) | 30% (15/50) |" in lines[3] and "| 1 | 30 | 4 |" in lines[3]
+    assert lines[4].startswith("| put_back_long | 33% | none (markovian) | 34% (17/50) |") and "| - | - | - |" in lines[4]
+
+
 def test_the_ablation_tables_in_the_docs_are_the_ones_task_success_prints():
     from benchmarks import task_success
 
