@@ -58,6 +58,12 @@ TASKS = {
 }
 
 
+def batched(observation: dict) -> dict:
+    """One env's observation as a batch of one, camera images (``pixels``: {camera: image}) included, each array
+    contiguous (as a vector env stacks them; a rendered image may come flipped, with negative strides)."""
+    return {k: batched(v) if isinstance(v, dict) else np.ascontiguousarray(v[None]) for k, v in observation.items()}
+
+
 def run_episode(policy, pre, post, env: gym.Env, seed: int, options: dict | None = None,
                 on_step: Callable[[], None] | None = None) -> tuple[list[dict], bool]:
     """One closed-loop episode from ``reset(seed, options)`` until the env ends it, with ``torch.manual_seed(seed)``
@@ -69,7 +75,7 @@ def run_episode(policy, pre, post, env: gym.Env, seed: int, options: dict | None
     torch.manual_seed(seed)
     success, observations = False, [observation]
     while True:
-        batch = preprocess_observation({k: v[None] for k, v in observation.items()})
+        batch = preprocess_observation(batched(observation))
         with torch.inference_mode():
             action = post(policy.select_action(pre(batch)))
         if on_step is not None:

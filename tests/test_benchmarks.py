@@ -464,3 +464,21 @@ def test_learning_curve_plots_every_policy_of_the_task(tmp_path):
     assert out.read_bytes().startswith(b"\x89PNG")
     with pytest.raises(SystemExit, match="No curve files"):
         learning_curve.main(["--task", "insertion", "--results", str(tmp_path), "--out", str(out)])
+
+
+def test_a_camera_envs_observation_batched_for_one_episode_is_what_lerobot_preprocesses():
+    """benchmarks.rollouts' episode loop on a camera env: the rendered image (which comes with negative strides)
+    and the joints become LeRobot's batch of one."""
+    import gymnasium as gym
+    from lerobot.envs.utils import preprocess_observation
+
+    from benchmarks.rollouts import batched
+    from lerobot_chronos.sim.env_configs import GYM_ID
+
+    env = gym.make(GYM_ID, task="put_back", cameras=["top"], observation_height=48, observation_width=64)
+    observation, _ = env.reset(seed=0)
+    env.close()
+    batch = preprocess_observation(batched(observation))
+    assert batch["observation.images.top"].shape == (1, 3, 48, 64) and batch["observation.state"].shape == (1, 14)
+    assert batch["observation.images.top"][0].permute(1, 2, 0).mul(255).round().byte().numpy().tolist() == \
+        observation["pixels"]["top"].tolist()
