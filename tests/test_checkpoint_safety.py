@@ -188,6 +188,27 @@ def test_processor_files_of_another_checkpoint_are_refused(tmp_path, replace, me
     assert "save them again with this config's pipeline" in str(caught.value)
 
 
+def test_a_normaliser_listing_features_it_passes_through_loads(tmp_path):
+    """lerobot-train --resume (or --policy.path) saves the normaliser with every input feature, the camera image
+    too (VISUAL: IDENTITY), which this package's pipeline leaves out: that checkpoint loads. A listed feature the
+    step would normalise (a mode with statistics saved) is still refused."""
+    saved = save_checkpoint(tmp_path)
+    path = tmp_path / PREPROCESSOR
+    pipeline = json.loads(path.read_text())
+    normaliser = next(s for s in pipeline["steps"] if s["registry_name"] == "normalizer_processor")
+    normaliser["config"]["features"]["observation.images.top"] = {"type": "VISUAL", "shape": [3, 24, 32]}
+    path.write_text(json.dumps(pipeline))
+    assert_weights_equal(ChronosPolicy.from_pretrained(tmp_path), saved.state_dict())
+    normaliser["config"]["features"]["observation.other"] = {"type": "STATE", "shape": [2]}
+    path.write_text(json.dumps(pipeline))
+    assert_weights_equal(ChronosPolicy.from_pretrained(tmp_path), saved.state_dict())  # no statistics: passed through
+    stats = load_file(tmp_path / NORMALIZER_STATS)
+    save_file({**stats, "observation.other.mean": torch.zeros(2), "observation.other.std": torch.ones(2)},
+              tmp_path / NORMALIZER_STATS)
+    with pytest.raises(ValueError, match="`observation.other`: .*STATE.* in policy_preprocessor.json, None in config.json"):
+        ChronosPolicy.from_pretrained(tmp_path)
+
+
 # --- A pinned Hub revision, offline ----------------------------------------------------------------------------
 
 

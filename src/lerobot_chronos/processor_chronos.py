@@ -85,6 +85,17 @@ def check_saved_processors(config: ChronosConfig, checkpoint_file: Callable[[str
                 _check_normalisation_step(path, step, saved_steps.get(type(step)), checkpoint_file)
 
 
+def passes_through(key: str, feature: dict, modes: dict[str, str], shapes: dict[str, tuple]) -> bool:
+    """Whether a saved (un)normalisation step leaves feature ``key`` as it is: its type's mode is IDENTITY, or no
+    statistic of it is saved (LeRobot's step passes both through). lerobot-train lists every input feature in the
+    normaliser of a run it continues (``--resume``, or ``--policy.path``), the camera images too, which this
+    package's pipeline leaves out; such an entry changes nothing."""
+    if not isinstance(feature, dict):
+        return False
+    mode = modes.get(feature.get("type"), NormalizationMode.IDENTITY.value)
+    return mode == NormalizationMode.IDENTITY.value or not any(stat.startswith(f"{key}.") for stat in shapes)
+
+
 def _check_normalisation_step(
     path: Path,
     step: NormalizerProcessorStep | UnnormalizerProcessorStep,
@@ -96,18 +107,6 @@ def _check_normalisation_step(
     name = type(step).__name__
     if entry is None:
         raise ValueError(f"{path.name} has no `{name}` step; config.json's features need one. {fix}")
-    expected = {key: {"type": f.type.value, "shape": list(f.shape)} for key, f in step.features.items()}
-    saved = entry.get("config", {}).get("features", {})
-    differing = sorted(key for key in expected.keys() | saved.keys() if expected.get(key) != saved.get(key))
-    if differing:
-        pairs = "; ".join(f"`{k}`: {saved.get(k)} in {path.name}, {expected.get(k)} in config.json" for k in differing)
-        raise ValueError(f"The `{name}` step of {path.name} does not match config.json: {pairs}. {fix}")
-    modes = {t.value: m.value for t, m in step.norm_map.items()}
-    if entry["config"].get("norm_map") != modes:
-        raise ValueError(
-            f"The `{name}` step of {path.name} normalises with {entry['config'].get('norm_map')}; config.json's "
-            f"normalization_mapping is {modes}. {fix}"
-        )
     stats_file = checkpoint_file(entry["state_file"]) if "state_file" in entry else None
     shapes = {}
     if stats_file is not None:
@@ -116,6 +115,22 @@ def _check_normalisation_step(
                 shapes = {key: tuple(stats.get_slice(key).get_shape()) for key in stats.keys()}
         except SafetensorError as error:
             raise ValueError(f"{stats_file} is not a readable safetensors file ({error}). {fix}") from error
+    expected = {key: {"type": f.type.value, "shape": list(f.shape)} for key, f in step.features.items()}
+    modes = {t.value: m.value for t, m in step.norm_map.items()}
+    saved = {
+        key: feature
+        for key, feature in entry.get("config", {}).get("features", {}).items()
+        if key in expected or not passes_through(key, feature, modes, shapes)
+    }
+    differing = sorted(key for key in expected.keys() | saved.keys() if expected.get(key) != saved.get(key))
+    if differing:
+        pairs = "; ".join(f"`{k}`: {saved.get(k)} in {path.name}, {expected.get(k)} in config.json" for k in differing)
+        raise ValueError(f"The `{name}` step of {path.name} does not match config.json: {pairs}. {fix}")
+    if entry["config"].get("norm_map") != modes:
+        raise ValueError(
+            f"The `{name}` step of {path.name} normalises with {entry['config'].get('norm_map')}; config.json's "
+            f"normalization_mapping is {modes}. {fix}"
+        )
     for key, feature in step.features.items():
         needed = [f"{key}.{stat}" for stat in MODE_STATISTICS.get(step.norm_map.get(feature.type), ())]
         if any(shapes.get(stat) != tuple(feature.shape) for stat in needed):
