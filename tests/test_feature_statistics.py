@@ -72,7 +72,8 @@ def test_lerobot_train_without_a_cache_standardises_saves_reloads_and_acts(run, 
 
 def test_a_resumed_run_loads_the_statistics_and_ends_bit_identical(run, tmp_path):
     """Resumed from step 2 to the same --steps, the policy takes the statistics from the checkpoint (no estimate in
-    its log) and ends with the uninterrupted run's weights and statistics, to the bit."""
+    its log) and ends with the uninterrupted run's weights and statistics, to the bit; the resumed checkpoint loads
+    (its normaliser, as lerobot-train --resume saves it, lists the camera image it passes through)."""
     checkpoints = run[0] / "checkpoints"
     config = checkpoints / "000002" / "pretrained_model" / "train_config.json"
     resumed = tmp_path / "resumed"
@@ -82,6 +83,8 @@ def test_a_resumed_run_loads_the_statistics_and_ends_bit_identical(run, tmp_path
     uninterrupted, again = load_file(checkpoints / "000004" / name), load_file(resumed / "checkpoints" / "000004" / name)
     assert_equal(uninterrupted, again)
     assert int(again["model.tokenizer.adapters.observation_images_top.statistics_frames"]) == 120
+    policy = ChronosPolicy.from_pretrained(resumed / "checkpoints" / "000004" / "pretrained_model")
+    assert int(statistics_of(policy)["statistics_frames"]) == 120
 
 
 def test_the_statistics_are_a_function_of_the_seed_and_draw_nothing(camera_root):
