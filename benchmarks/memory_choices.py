@@ -86,13 +86,17 @@ CHOICES = {
 }
 
 
+SUCCESS, RIGHT_NOT_COMPLETED, WRONG, NO_CHOICE = OUTCOMES = (
+    "success", "right choice, not completed", "wrong choice", "no choice made")  # the lines of the choice analysis
+
+
 def outcome(success: bool, target: str, chosen: list[str]) -> str:
-    """An episode's line of the choice analysis."""
+    """An episode's line of the choice analysis (one of OUTCOMES)."""
     if success:
-        return "success"
+        return SUCCESS
     if not chosen:
-        return "no choice made"
-    return "right choice, not completed" if set(chosen) == {target} else "wrong choice"
+        return NO_CHOICE
+    return RIGHT_NOT_COMPLETED if set(chosen) == {target} else WRONG
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -106,10 +110,10 @@ def main(argv: list[str] | None = None) -> None:
     pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
     task, reader = TASKS[args.task], CHOICES[args.task]
     env = task.make_env(policy_cameras(policy.config))
+    scene = getattr(env.unwrapped, reader.scene)
     outcomes = Counter()
     for seed in range(args.seeds[0], args.seeds[1] + 1):
         scenes = []
-        scene = getattr(env.unwrapped, reader.scene)
         _, success = run_episode(policy, pre, post, env, seed, on_step=lambda: scenes.append(scene()))
         scenes.append(scene())  # the scene the episode ended in
         target, chosen = task.remembered(env, seed), reader.chosen(scenes)

@@ -45,6 +45,7 @@ from lerobot.utils.utils import init_logging
 from benchmarks.memory_choices import CHOICES, outcome
 from benchmarks.rollouts import TASKS
 from lerobot_chronos.sim.hidden_goal_maze.env import GOAL_NAMES
+from lerobot_chronos.sim.hidden_goal_maze.env import TASK_NAME as MAZE_TASK
 from lerobot_chronos.smoothness import chunk_boundary_jump, mean_absolute_jerk, normalise_actions
 
 RESULT_FILE = "smoothness.json"
@@ -98,7 +99,7 @@ class ChoiceRecorder:
         scenes = env.call(CHOICES[self.task].scene)  # one per sub-env, synchronous or not
         if self.scenes is None:  # just reset with self.seeds
             self.scenes = [[] for _ in scenes]
-            self.targets = ([GOAL_NAMES[arm] for arm in env.get_attr("goal_arm")] if self.task == "hidden_goal_maze"
+            self.targets = ([GOAL_NAMES[arm] for arm in env.get_attr("goal_arm")] if self.task == MAZE_TASK
                             else [TASKS[self.task].remembered(None, seed) for seed in self.seeds])
         for episode, scene in zip(self.scenes, scenes, strict=True):
             episode.append(scene)
@@ -112,8 +113,8 @@ class ChoiceRecorder:
 
 def memory_task(env_cfg) -> str | None:
     """The memory task an eval env config runs (its choices are read), or None."""
-    task = "hidden_goal_maze" if env_cfg.type == "hidden_goal_maze" else getattr(env_cfg, "task", None)
-    return task if env_cfg.type in ("chronos_aloha", "hidden_goal_maze") and task in CHOICES else None
+    task = MAZE_TASK if env_cfg.type == MAZE_TASK else getattr(env_cfg, "task", None)
+    return task if env_cfg.type in ("chronos_aloha", MAZE_TASK) and task in CHOICES else None
 
 
 def smoothness_from_rollout(

@@ -83,6 +83,7 @@ from pathlib import Path
 import torch
 
 from benchmarks.common import wilson_interval
+from benchmarks.memory_choices import OUTCOMES, SUCCESS
 from lerobot_chronos.pipeline import (
     BIN,
     MAZE_TASK,
@@ -422,7 +423,7 @@ def table() -> str:
     return "\n".join(lines)
 
 
-CHOICE_LINES = ["success", "right choice, not completed", "wrong choice", "no choice made"]  # memory_choices.outcome
+FAILED_OUTCOMES = [line for line in OUTCOMES if line != SUCCESS]  # the choice analysis of the failed episodes
 
 
 def history_of(row: dict) -> str:
@@ -442,12 +443,12 @@ def memory_table() -> str:
     rows = sorted((r for r in result_rows() if r["task"] in CHANCE_LEVELS and r["policy"].startswith("chronos")
                    and r["policy"].endswith("-top") and not in_ablation_tables(r)),
                   key=lambda r: (r["task"], "markovian" in r["policy_flags"], "history_window_frames" in r["policy_flags"]))
-    lines = ["| task | chance | history | success | 95% Wilson | " + " | ".join(CHOICE_LINES[1:]) + " | steps | batch "
+    lines = ["| task | chance | history | success | 95% Wilson | " + " | ".join(FAILED_OUTCOMES) + " | steps | batch "
              "| eval episodes (seeds) |", "|---|---:|---|---:|---:|---:|---:|---:|---:|---|---|"]
     for r in rows:
         successes, episodes = pooled([r])
         low, high = wilson_interval(successes, episodes)
-        choices = [str(r["choices"].get(line, 0)) if "choices" in r else "-" for line in CHOICE_LINES[1:]]
+        choices = [str(r["choices"].get(line, 0)) if "choices" in r else "-" for line in FAILED_OUTCOMES]
         lines.append(f"| {r['task']} | {100 * CHANCE_LEVELS[r['task']]:.0f}% | {history_of(r)} | "
                      f"{r['success_percent']:.0f}% ({successes}/{episodes}) | {100 * low:.0f}-{100 * high:.0f}% | "
                      f"{' | '.join(choices)} | {r['train_steps']} | {r['batch_size']} | "
