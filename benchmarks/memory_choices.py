@@ -15,19 +15,32 @@ on its top camera (the env then renders it as the hub-format recording does; the
 poses, which such a policy does not read).
 Episode ``seed`` uses the scene of ``reset(seed=seed)`` and ``torch.manual_seed(seed)``, so a run repeats exactly.
 ``benchmarks.smoothness`` reads the same choices on ``lerobot-eval``'s own episodes (``CHOICES``, ``outcome``).
+
+Where memory is lost along an episode: with ``--demonstrations ROOT --handover T`` the seeds are the recording's
+(its training episodes) and each episode executes its demonstration's first T actions, the policy reading every
+observation, then the policy's own from step T. A policy that succeeds from T = (just before the choice) but not
+from T = 0 remembers what it saw of the demonstration but loses it along its own execution:
+
+    .venv/bin/python -m benchmarks.memory_choices --task put_back_long --policy PATH --seeds 0 9 \
+        --demonstrations DATASET_ROOT --handover 300
 """
 
 import argparse
+import json
 from collections import Counter
 from collections.abc import Callable
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 from lerobot.configs.policies import PreTrainedConfig
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from lerobot.utils.constants import ACTION
 from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
 from benchmarks.rollouts import TASKS, policy_cameras, run_episode
 from lerobot_chronos.sim.hidden_goal_maze.env import GOAL_NAMES
+from lerobot_chronos.sim.dataset_writer import SIDECAR
 from lerobot_chronos.sim.memory_tasks import PUT_BACK_PADS, SWAP_PADS, nearest_pad, stands_on
 
 MOVED = 0.02  # a block this far (metres) from where it was has been picked up
@@ -99,12 +112,40 @@ def outcome(success: bool, target: str, chosen: list[str]) -> str:
     return RIGHT_NOT_COMPLETED if set(chosen) == {target} else WRONG
 
 
+def demonstration_actions(root: Path, task: str, seeds: range, steps: int) -> dict[int, np.ndarray]:
+    """The first ``steps`` actions of the recording's episode of each seed, (steps, action dim). Refuses a
+    recording of another task and a seed it did not record."""
+    sidecar = json.loads((root / SIDECAR).read_text())
+    if sidecar["task"] != task:
+        raise ValueError(f"{root} is a recording of {sidecar['task']!r}, not of --task {task!r}")
+    missing = [seed for seed in seeds if seed not in sidecar["seeds"]]
+    if missing:
+        raise ValueError(f"{root} did not record seeds {missing}; it recorded {sidecar['seeds'][0]}-"
+                         f"{sidecar['seeds'][-1]} ({len(sidecar['seeds'])} episodes, {SIDECAR})")
+    dataset = LeRobotDataset(f"local/{task}", root=root)
+    episodes = dataset.meta.episodes
+    actions = {}
+    for seed in seeds:
+        episode = sidecar["seeds"].index(seed)
+        start = episodes["dataset_from_index"][episode]
+        end = min(episodes["dataset_to_index"][episode], start + steps)
+        actions[seed] = np.stack(dataset.hf_dataset.select(range(start, end))[ACTION])
+    return actions
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", choices=sorted(TASKS), required=True)
     parser.add_argument("--policy", required=True)
     parser.add_argument("--seeds", type=int, nargs=2, default=[1000, 1019], help="first and last seed")
+    parser.add_argument("--demonstrations", type=Path, help="with --handover: the recording whose seeds these are")
+    parser.add_argument("--handover", type=int, help="execute the demonstration's first T actions, then the policy's")
     args = parser.parse_args(argv)
+    if (args.demonstrations is None) != (args.handover is None) or (args.handover is not None and args.handover < 0):
+        parser.error("--demonstrations and --handover come together, --handover a number of steps >= 0")
+    seeds = range(args.seeds[0], args.seeds[1] + 1)
+    leading = ({} if args.handover is None else
+               demonstration_actions(args.demonstrations, args.task, seeds, args.handover))
     policy = get_policy_class(PreTrainedConfig.from_pretrained(args.policy).type).from_pretrained(args.policy)
     policy.eval()
     pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
@@ -112,14 +153,15 @@ def main(argv: list[str] | None = None) -> None:
     env = task.make_env(policy_cameras(policy.config))
     scene = getattr(env.unwrapped, reader.scene)
     outcomes = Counter()
-    for seed in range(args.seeds[0], args.seeds[1] + 1):
+    for seed in seeds:
         scenes = []
-        _, success = run_episode(policy, pre, post, env, seed, on_step=lambda: scenes.append(scene()))
+        _, success = run_episode(policy, pre, post, env, seed, on_step=lambda: scenes.append(scene()),
+                                 leading_actions=leading.get(seed))
         scenes.append(scene())  # the scene the episode ended in
         target, chosen = task.remembered(env, seed), reader.chosen(scenes)
         outcomes[outcome(success, target, chosen)] += 1
         print(f"seed {seed}: must choose {target}, chose {', '.join(chosen) or 'nothing'}, success {success}")
-    print(dict(outcomes))
+    print(dict(outcomes) if args.handover is None else f"handed over at step {args.handover}: {dict(outcomes)}")
 
 
 if __name__ == "__main__":

@@ -65,22 +65,29 @@ def batched(observation: dict) -> dict:
 
 
 def run_episode(policy, pre, post, env: gym.Env, seed: int, options: dict | None = None,
-                on_step: Callable[[], None] | None = None) -> tuple[list[dict], bool]:
+                on_step: Callable[[], None] | None = None,
+                leading_actions: np.ndarray | None = None) -> tuple[list[dict], bool]:
     """One closed-loop episode from ``reset(seed, options)`` until the env ends it, with ``torch.manual_seed(seed)``
     so the policy's own sampling (diffusion noise, IMLE latents) repeats; ``on_step`` is called after every
-    ``select_action``. Returns the observations (the first and one after every step) and whether the episode
-    succeeded at any step, as lerobot-eval counts it."""
+    ``select_action``. ``leading_actions`` (T, action dim), a demonstration's first T actions: the env executes
+    them for the first T steps instead of the policy's, which still reads every observation, so its history up
+    to step T is the demonstration's; the policy acts from step T. Returns the observations (the first and one
+    after every step) and whether the episode succeeded at any step, as lerobot-eval counts it."""
     observation, _ = env.reset(seed=seed, options=options)
     policy.reset()
     torch.manual_seed(seed)
     success, observations = False, [observation]
+    leading = [] if leading_actions is None else list(leading_actions)
     while True:
         batch = preprocess_observation(batched(observation))
         with torch.inference_mode():
-            action = post(policy.select_action(pre(batch)))
+            action = post(policy.select_action(pre(batch)))[0].numpy()
         if on_step is not None:
             on_step()
-        observation, _, terminated, truncated, info = env.step(action[0].numpy())
+        step = len(observations) - 1
+        if step < len(leading):
+            action = np.asarray(leading[step], dtype=action.dtype)
+        observation, _, terminated, truncated, info = env.step(action)
         observations.append(observation)
         success = success or bool(info.get("is_success", False))
         if terminated or truncated:

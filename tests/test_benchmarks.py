@@ -10,15 +10,17 @@ import sys
 from pathlib import Path
 
 import gymnasium as gym
+import numpy as np
 import pytest
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
-from benchmarks import breakdown, inference, latency, long_episode, rollouts, scan, training_memory
+from benchmarks import breakdown, inference, latency, long_episode, memory_choices, rollouts, scan, training_memory
 from lerobot_chronos.configuration_chronos import ChronosConfig
 from lerobot_chronos.modeling_chronos import ChronosPolicy
 from lerobot_chronos.presets import CPU_PRESET
+from lerobot_chronos.sim import record
 from lerobot_chronos.sim.env_configs import HIDDEN_GOAL_MAZE_GYM_ID
 
 REPO = Path(__file__).resolve().parents[1]
@@ -134,6 +136,48 @@ def test_record_episode_keeps_the_token_and_context_of_every_control_step(thread
     assert x.shape == y.shape == (20, CPU_PRESET["token_dim"]) and o.shape == (20, 7)
     assert o[0].tolist() == [*observation["agent_pos"], *observation["environment_state"]]
     assert abs(x[1:] - x[:-1]).max() > 0 and abs(y - x).max() > 0
+
+
+def test_a_handover_executes_the_demonstration_before_the_policy_acts(tmp_path, threads):
+    """memory_choices --handover: the recording's episode of a seed drives the env for its first T steps while the
+    policy reads every observation, then the policy acts. Handed the whole demonstration, the episode succeeds and
+    chooses the origin; handed half, it follows the demonstration to step T and the untrained policy after it; a
+    recording of another task, a seed it did not record, and --handover without the recording are refused."""
+    torch.set_num_threads(int(threads))
+    root = tmp_path / "put_back"
+    record.record_dataset("put_back", root, num_episodes=1, start_seed=5, progress=False)
+    actions = memory_choices.demonstration_actions(root, "put_back", range(5, 6), steps=10_000)[5]
+    env = rollouts.TASKS["put_back"].make_env([])
+    observation, _ = env.reset(seed=5)
+    policy = ChronosPolicy(ChronosConfig(
+        input_features={
+            OBS_STATE: PolicyFeature(type=FeatureType.STATE, shape=observation["agent_pos"].shape),
+            OBS_ENV_STATE: PolicyFeature(type=FeatureType.ENV, shape=observation["environment_state"].shape),
+        },
+        output_features={ACTION: PolicyFeature(type=FeatureType.ACTION, shape=env.action_space.shape)},
+        device="cpu",
+        **CPU_PRESET,
+    )).eval()
+    identity = lambda batch: batch  # noqa: E731
+    reader, calls = memory_choices.CHOICES["put_back"], []
+
+    scenes = []
+    whole, success = rollouts.run_episode(policy, identity, identity, env, 5, leading_actions=actions,
+                                          on_step=lambda: (calls.append(1), scenes.append(env.unwrapped.object_poses())))
+    assert actions.shape == (env.unwrapped.aloha_task.episode_length, 14)
+    assert len(calls) == len(whole) - 1 <= len(actions)  # the policy read every observation; success ends the episode
+    assert success and reader.chosen(scenes) == [rollouts.TASKS["put_back"].remembered(env, 5)]
+    half = len(actions) // 2
+    handed, success = rollouts.run_episode(policy, identity, identity, env, 5, leading_actions=actions[:half])
+    agreed = [np.array_equal(a["agent_pos"], b["agent_pos"]) for a, b in zip(whole, handed, strict=False)]
+    assert all(agreed[: half + 1]) and not any(agreed[half + 2 :]) and not success
+
+    with pytest.raises(ValueError, match="recording of 'put_back', not of --task 'swap'"):
+        memory_choices.demonstration_actions(root, "swap", range(5, 6), steps=10)
+    with pytest.raises(ValueError, match=r"did not record seeds \[6\]; it recorded 5-5"):
+        memory_choices.demonstration_actions(root, "put_back", range(5, 7), steps=10)
+    with pytest.raises(SystemExit):
+        memory_choices.main(["--task", "put_back", "--policy", str(tmp_path), "--handover", "100"])
 
 
 @pytest.mark.parametrize(
