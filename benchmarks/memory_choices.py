@@ -129,7 +129,8 @@ def demonstration_actions(root: Path, task: str, seeds: range, steps: int) -> di
         episode = sidecar["seeds"].index(seed)
         start = episodes["dataset_from_index"][episode]
         end = min(episodes["dataset_to_index"][episode], start + steps)
-        actions[seed] = np.stack(dataset.hf_dataset.select(range(start, end))[ACTION])
+        rows = dataset.hf_dataset.select(range(start, end))[ACTION]
+        actions[seed] = np.stack(rows) if rows else np.empty((0, *dataset.meta.features[ACTION]["shape"]), np.float32)
     return actions
 
 

@@ -81,6 +81,7 @@ import time
 from pathlib import Path
 
 import torch
+from lerobot.utils.constants import OBS_IMAGES
 
 from benchmarks.common import wilson_interval
 from benchmarks.memory_choices import OUTCOMES, SUCCESS
@@ -437,19 +438,26 @@ def history_of(row: dict) -> str:
     return "the whole episode"
 
 
+def observed(row: dict) -> str:
+    """What a row's policy observes: the camera (and the joints) or the state (the joints and the object poses)."""
+    return "camera" if row["observations"].startswith(OBS_IMAGES) else "state"
+
+
 def memory_table() -> str:
-    """The memory tasks from the camera: Chronos with the whole history, a window and none, each with its success
-    (95% Wilson interval) and its episodes by line of the choice analysis (rows evaluated with --smoothness)."""
+    """The memory tasks, Chronos from the state and from the camera, with the whole history, a window and none,
+    each with its success (95% Wilson interval) and its episodes by line of the choice analysis (rows evaluated
+    with --smoothness)."""
     rows = sorted((r for r in result_rows() if r["task"] in CHANCE_LEVELS and r["policy"].startswith("chronos")
-                   and r["policy"].endswith("-top") and not in_ablation_tables(r)),
-                  key=lambda r: (r["task"], "markovian" in r["policy_flags"], "history_window_frames" in r["policy_flags"]))
-    lines = ["| task | chance | history | success | 95% Wilson | " + " | ".join(FAILED_OUTCOMES) + " | steps | batch "
-             "| eval episodes (seeds) |", "|---|---:|---|---:|---:|---:|---:|---:|---:|---|---|"]
+                   and not in_ablation_tables(r)),
+                  key=lambda r: (r["task"], observed(r) == "camera", "markovian" in r["policy_flags"],
+                                 "history_window_frames" in r["policy_flags"], r["train_steps"], r["policy"]))
+    lines = ["| task | chance | run | observes | history | success | 95% Wilson | " + " | ".join(FAILED_OUTCOMES) +
+             " | steps | batch | eval episodes (seeds) |", "|---|---:|---|---|---|---:|---:|---:|---:|---:|---:|---|---|"]
     for r in rows:
         successes, episodes = pooled([r])
         low, high = wilson_interval(successes, episodes)
         choices = [str(r["choices"].get(line, 0)) if "choices" in r else "-" for line in FAILED_OUTCOMES]
-        lines.append(f"| {r['task']} | {100 * CHANCE_LEVELS[r['task']]:.0f}% | {history_of(r)} | "
+        lines.append(f"| {r['task']} | {100 * CHANCE_LEVELS[r['task']]:.0f}% | {r['policy']} | {observed(r)} | {history_of(r)} | "
                      f"{r['success_percent']:.0f}% ({successes}/{episodes}) | {100 * low:.0f}-{100 * high:.0f}% | "
                      f"{' | '.join(choices)} | {r['train_steps']} | {r['batch_size']} | "
                      f"{r['eval_episodes']} ({r['eval_seeds'][0]}-{r['eval_seeds'][1]}) |")

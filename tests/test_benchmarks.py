@@ -165,6 +165,7 @@ def test_a_handover_executes_the_demonstration_before_the_policy_acts(tmp_path, 
     whole, success = rollouts.run_episode(policy, identity, identity, env, 5, leading_actions=actions,
                                           on_step=lambda: (calls.append(1), scenes.append(env.unwrapped.object_poses())))
     assert actions.shape == (env.unwrapped.aloha_task.episode_length, 14)
+    assert memory_choices.demonstration_actions(root, "put_back", range(5, 6), steps=0)[5].shape == (0, 14)
     assert len(calls) == len(whole) - 1 <= len(actions)  # the policy read every observation; success ends the episode
     assert success and reader.chosen(scenes) == [rollouts.TASKS["put_back"].remembered(env, 5)]
     half = len(actions) // 2
@@ -450,16 +451,17 @@ def test_ablation_tables_pool_seeds_and_keep_other_rows_out(tmp_path, monkeypatc
     assert "chronos-markovian" in listed and "chronos-bridge1" not in listed and "| diffusion |" in listed
 
 
-def test_memory_table_has_each_history_variant_from_the_camera_with_its_choices(tmp_path, monkeypatch):
-    """put_back_long from the camera: the whole history, the window and none, one line each with success, interval
-    and choice counts; a state-only row and an ACT row are not in it; a row evaluated without --smoothness shows
-    no counts."""
+def test_memory_table_has_each_history_variant_from_the_state_and_the_camera_with_its_choices(tmp_path, monkeypatch):
+    """put_back_long from the state, then from the camera: the whole history, the window and none, one line each
+    with success, interval and choice counts; an ACT row and a precision task are not in it; a row evaluated
+    without --smoothness shows no counts."""
     from benchmarks import task_success
     from benchmarks.common import wilson_interval
 
     def row(policy, flags, success, choices=None, task="put_back_long"):
+        observations = "observation.images.top + observation.state" if policy.endswith("-top") else "observation.state"
         r = {"task": task, "policy": policy, "policy_flags": flags, "success_percent": success, "eval_episodes": 50,
-             "eval_seeds": [1000, 1049], "train_steps": 4000, "batch_size": "2 episodes"}
+             "eval_seeds": [1000, 1049], "train_steps": 4000, "batch_size": "2 episodes", "observations": observations}
         if choices is not None:
             r["choices"] = choices
         (tmp_path / f"{task}_{policy}_4000steps.json").write_text(json.dumps(r))
@@ -469,15 +471,17 @@ def test_memory_table_has_each_history_variant_from_the_camera_with_its_choices(
     row("chronos-h100-window6x50-top", {"history_window_frames": 6, "history_window_stride": 50}, 30.0,
         {"success": 15, "right choice, not completed": 1, "wrong choice": 30, "no choice made": 4})
     row("chronos-h100-markovian-top", {"markovian": True}, 34.0)
-    row("chronos", {}, 90.0, {"success": 45})  # state only
-    row("act-top", {}, 0.0, task="transfer_cube")
+    row("chronos", {}, 90.0, {"success": 45, "wrong choice": 5})  # state only
+    row("act-top", {}, 0.0, task="put_back_long")
+    row("chronos-top", {}, 85.0, task="transfer_cube")
     lines = task_success.memory_table().splitlines()
-    assert len(lines) == 5 and all(line.count("|") == lines[0].count("|") for line in lines)
+    assert len(lines) == 6 and all(line.count("|") == lines[0].count("|") for line in lines)
+    assert lines[2].startswith("| put_back_long | 33% | chronos | state | the whole episode | 90% (45/50) |") and "| 0 | 5 | 0 |" in lines[2]
     low, high = wilson_interval(48, 50)
-    assert lines[2] == (f"| put_back_long | 33% | the whole episode | 96% (48/50) | {100 * low:.0f}-{100 * high:.0f}% "
+    assert lines[3] == (f"| put_back_long | 33% | chronos-h100-top | camera | the whole episode | 96% (48/50) | {100 * low:.0f}-{100 * high:.0f}% "
                         "| 2 | 0 | 0 | 4000 | 2 episodes | 50 (1000-1049) |")
-    assert "| window of 6 frames 50 steps apart (span 250) | 30% (15/50) |" in lines[3] and "| 1 | 30 | 4 |" in lines[3]
-    assert lines[4].startswith("| put_back_long | 33% | none (markovian) | 34% (17/50) |") and "| - | - | - |" in lines[4]
+    assert "| window of 6 frames 50 steps apart (span 250) | 30% (15/50) |" in lines[4] and "| 1 | 30 | 4 |" in lines[4]
+    assert lines[5].startswith("| put_back_long | 33% | chronos-h100-markovian-top | camera | none (markovian) | 34% (17/50) |") and "| - | - | - |" in lines[5]
 
 
 def test_the_ablation_tables_in_the_docs_are_the_ones_task_success_prints():
