@@ -77,7 +77,6 @@ def run_episode(policy, pre, post, env: gym.Env, seed: int, options: dict | None
     policy.reset()
     torch.manual_seed(seed)
     success, observations = False, [observation]
-    leading = [] if leading_actions is None else list(leading_actions)
     while True:
         batch = preprocess_observation(batched(observation))
         with torch.inference_mode():
@@ -85,8 +84,8 @@ def run_episode(policy, pre, post, env: gym.Env, seed: int, options: dict | None
         if on_step is not None:
             on_step()
         step = len(observations) - 1
-        if step < len(leading):
-            action = np.asarray(leading[step], dtype=action.dtype)
+        if leading_actions is not None and step < len(leading_actions):
+            action = np.asarray(leading_actions[step], dtype=action.dtype)
         observation, _, terminated, truncated, info = env.step(action)
         observations.append(observation)
         success = success or bool(info.get("is_success", False))

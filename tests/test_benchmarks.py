@@ -118,11 +118,9 @@ def test_breakdown_times_every_stage_of_select_action():
     assert row["median_ms"]["total"] > 0
 
 
-def test_record_episode_keeps_the_token_and_context_of_every_control_step(threads):
-    torch.set_num_threads(int(threads))
-    env = gym.make(HIDDEN_GOAL_MAZE_GYM_ID, max_episode_steps=20)  # the goal is over 100 steps away: 20 steps, then truncated
-    observation, _ = env.reset(seed=0)
-    policy = ChronosPolicy(ChronosConfig(
+def untrained_state_policy(env: gym.Env, observation: dict) -> ChronosPolicy:
+    """A randomly initialised CPU_PRESET Chronos reading the env's joints and object poses, in eval mode."""
+    return ChronosPolicy(ChronosConfig(
         input_features={
             OBS_STATE: PolicyFeature(type=FeatureType.STATE, shape=observation["agent_pos"].shape),
             OBS_ENV_STATE: PolicyFeature(type=FeatureType.ENV, shape=observation["environment_state"].shape),
@@ -131,6 +129,13 @@ def test_record_episode_keeps_the_token_and_context_of_every_control_step(thread
         device="cpu",
         **CPU_PRESET,
     )).eval()
+
+
+def test_record_episode_keeps_the_token_and_context_of_every_control_step(threads):
+    torch.set_num_threads(int(threads))
+    env = gym.make(HIDDEN_GOAL_MAZE_GYM_ID, max_episode_steps=20)  # the goal is over 100 steps away: 20 steps, then truncated
+    observation, _ = env.reset(seed=0)
+    policy = untrained_state_policy(env, observation)
     identity = lambda batch: batch  # noqa: E731  the random policy's units are the env's
     x, y, o = rollouts.record_episode(policy, identity, identity, env, seed=0)
     assert x.shape == y.shape == (20, CPU_PRESET["token_dim"]) and o.shape == (20, 7)
@@ -149,24 +154,14 @@ def test_a_handover_executes_the_demonstration_before_the_policy_acts(tmp_path, 
     actions = memory_choices.demonstration_actions(root, "put_back", range(5, 6), steps=10_000)[5]
     env = rollouts.TASKS["put_back"].make_env([])
     observation, _ = env.reset(seed=5)
-    policy = ChronosPolicy(ChronosConfig(
-        input_features={
-            OBS_STATE: PolicyFeature(type=FeatureType.STATE, shape=observation["agent_pos"].shape),
-            OBS_ENV_STATE: PolicyFeature(type=FeatureType.ENV, shape=observation["environment_state"].shape),
-        },
-        output_features={ACTION: PolicyFeature(type=FeatureType.ACTION, shape=env.action_space.shape)},
-        device="cpu",
-        **CPU_PRESET,
-    )).eval()
+    policy = untrained_state_policy(env, observation)
     identity = lambda batch: batch  # noqa: E731
-    reader, calls = memory_choices.CHOICES["put_back"], []
-
-    scenes = []
+    reader, scenes = memory_choices.CHOICES["put_back"], []
     whole, success = rollouts.run_episode(policy, identity, identity, env, 5, leading_actions=actions,
-                                          on_step=lambda: (calls.append(1), scenes.append(env.unwrapped.object_poses())))
+                                          on_step=lambda: scenes.append(env.unwrapped.object_poses()))
     assert actions.shape == (env.unwrapped.aloha_task.episode_length, 14)
     assert memory_choices.demonstration_actions(root, "put_back", range(5, 6), steps=0)[5].shape == (0, 14)
-    assert len(calls) == len(whole) - 1 <= len(actions)  # the policy read every observation; success ends the episode
+    assert len(scenes) == len(whole) - 1 <= len(actions)  # the policy read every observation; success ends the episode
     assert success and reader.chosen(scenes) == [rollouts.TASKS["put_back"].remembered(env, 5)]
     half = len(actions) // 2
     handed, success = rollouts.run_episode(policy, identity, identity, env, 5, leading_actions=actions[:half])
