@@ -177,10 +177,11 @@ class TrainingClock:
 
 
 def run_name(args: argparse.Namespace) -> str:
-    """The pair's name in file names and the table: the policy, ``-k<K>`` for another IMLE K, ``-h<M>`` for head
-    losses at M steps per episode, ``-markovian``, ``-window<K>x<S>`` for the window of K frames at stride S,
+    """The pair's name in file names and the table: the policy, ``-k<K>`` for another IMLE K, ``-dt<D>`` for the
+    SSM's smallest initial step size D, ``-h<M>`` for head losses at M steps per episode, ``-markovian``, ``-window<K>x<S>`` for the window of K frames at stride S,
     ``-<ablation>``, ``-<camera>`` from pixels, ``-seed<S>`` for another training seed."""
     return (args.policy + ("" if args.imle_samples is None else f"-k{args.imle_samples}")
+            + ("" if args.ssm_dt_min is None else f"-dt{args.ssm_dt_min:g}")
             + ("" if args.head_loss_steps is None else f"-h{args.head_loss_steps}")
             + ("-markovian" if args.markovian else "")
             + ("" if args.window_frames is None else f"-window{args.window_frames}x{args.window_stride}")
@@ -221,6 +222,8 @@ as it comes.
         flags = {**flags, "max_episode_length": episode_length(task)}
         if args.imle_samples is not None:
             flags["imle_samples"] = args.imle_samples
+        if args.ssm_dt_min is not None:
+            flags["ssm_dt_min"] = args.ssm_dt_min
         if args.head_loss_steps is not None:
             flags["head_loss_steps"] = args.head_loss_steps
         if args.markovian:
@@ -485,6 +488,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--evaluate-saved", action="store_true",
                         help="with --curve: evaluate the checkpoints saved so far without training (beside the run, or after it stopped)")
     parser.add_argument("--imle-samples", type=int, help="Chronos only: IMLE candidates K (default: ChronosConfig.imle_samples)")
+    parser.add_argument("--ssm-dt-min", type=float,
+                        help="Chronos only: the SSM heads' smallest initial step size (ChronosConfig.ssm_dt_min)")
     parser.add_argument("--head-loss-steps", type=int,
                         help="Chronos only: the head's losses at M random valid steps per episode (ChronosConfig.head_loss_steps)")
     parser.add_argument("--markovian", action="store_true", help="Chronos only: the ablation without history")
@@ -525,6 +530,8 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--imle-samples is a positive number of IMLE candidates, for --policy chronos only")
     if args.eval_workers < 1 or (args.eval_workers > 1 and args.smoothness):
         parser.error("--eval-workers is a positive number of evaluation processes, and --smoothness runs its own (one)")
+    if args.ssm_dt_min is not None and (args.policy != "chronos" or not 0 < args.ssm_dt_min < 0.1):
+        parser.error("--ssm-dt-min is the SSM's smallest initial step size, in (0, 0.1), for --policy chronos only")
     if args.head_loss_steps is not None and (args.policy != "chronos" or args.head_loss_steps < 1):
         parser.error("--head-loss-steps is a positive number of steps per episode, for --policy chronos only")
     if args.markovian and args.policy != "chronos":

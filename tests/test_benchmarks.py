@@ -395,6 +395,19 @@ def test_task_success_names_the_window_run_by_its_frames_and_stride(monkeypatch)
     assert names == ["chronos-window6x50", "chronos-window3x20"]
 
 
+def test_task_success_names_the_ssm_step_size_run_and_refuses_one_out_of_range(monkeypatch, capsys):
+    from benchmarks import task_success
+
+    names = []
+    monkeypatch.setattr(task_success, "run", lambda args: names.append(task_success.run_name(args)))
+    task_success.main(["--task", "put_back", "--policy", "chronos", "--ssm-dt-min", "1e-4", "--head-loss-steps", "100"])
+    assert names == ["chronos-dt0.0001-h100"]
+    for argv in (["--policy", "chronos", "--ssm-dt-min", "0.1"], ["--policy", "act", "--ssm-dt-min", "1e-4"]):
+        with pytest.raises(SystemExit) as done:
+            task_success.main(["--task", "put_back", *argv])
+        assert done.value.code == 2 and "--ssm-dt-min is the SSM's smallest initial step size" in capsys.readouterr().err
+
+
 def test_wilson_interval_matches_its_closed_forms():
     from benchmarks.common import wilson_interval
 

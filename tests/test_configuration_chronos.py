@@ -56,6 +56,8 @@ def test_paper_defaults():
         ({"head_loss_steps": 0}, "`head_loss_steps` is the number of valid steps .* got 0"),
         ({"head_loss_steps": -8}, "`head_loss_steps` .* a positive integer, or null for every step; got -8"),
         ({"head_loss_steps": 0.125}, "`head_loss_steps` .* got 0.125"),
+        ({"ssm_dt_min": 0.0}, "`ssm_dt_min` is the smallest initial step size .* in \\(0, 0.1\\) .* got 0.0"),
+        ({"ssm_dt_min": 0.5}, "`ssm_dt_min` .* got 0.5"),
         ({"history_window_frames": 0}, "`history_window_frames` is the number k of frames .* got 0"),
         ({"history_window_frames": -2}, "positive integer, or null for the full history; got -2"),
         ({"history_window_frames": 3, "history_window_stride": 0}, "`history_window_stride` must be a positive integer, got 0"),

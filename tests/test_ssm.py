@@ -162,6 +162,24 @@ def test_init_ranges():
     torch.testing.assert_close(mixer.D.detach(), torch.ones(32))
 
 
+def test_dt_min_sets_the_slowest_initial_time_constant():
+    """Delta log-uniform in [dt_min, DT_MAX]: time constants 1 / (Delta |A|) up to 1 / dt_min steps, reaching past
+    an episode at dt_min = 1e-4 where Mamba's 1e-3 starts few heads there."""
+    torch.manual_seed(0)
+    model = SelectiveSSM(d_model=64, n_layers=4, d_state=4, expand=2, d_conv=4, head_dim=4, chunk_size=8, dt_min=1e-4)
+    dt = torch.cat([torch.nn.functional.softplus(b.mixer.dt_bias) for b in model.blocks]).detach()
+    assert dt.min() >= 1e-4 * (1 - 1e-5) and dt.max() <= ssm.DT_MAX * (1 + 1e-5) and dt.min() < ssm.DT_MIN
+    tau = {}
+    for dt_min in (ssm.DT_MIN, 1e-4):
+        torch.manual_seed(0)
+        mixers = [b.mixer for b in SelectiveSSM(64, 4, 4, 2, 4, 4, 8, dt_min=dt_min).blocks]  # 128 heads
+        tau[dt_min] = torch.cat([1 / (torch.nn.functional.softplus(m.dt_bias) * torch.exp(m.A_log)) for m in mixers]).detach()
+    assert tau[1e-4].max() <= 1e4 and tau[ssm.DT_MIN].max() <= 1e3
+    assert (tau[1e-4] > 300).float().mean() > 0.15 > 0.05 > (tau[ssm.DT_MIN] > 300).float().mean()
+    with pytest.raises(ValueError, match=r"dt_min must lie in \(0, 0.1\), got 0.1"):
+        Mamba2Mixer(d_model=8, d_state=4, expand=2, d_conv=4, head_dim=4, chunk_size=8, dt_min=0.1)
+
+
 def test_alloc_shapes_and_zeros():
     model = _small_model(n_layers=3)
     caches = model.alloc(batch=2)
@@ -233,3 +251,12 @@ def test_mamba_ssm_backend_matches_torch():
     y, s = ssd_scan(x, dt, A, B, C, chunk_size=32, initial_state=h0, backend="mamba_ssm")
     torch.testing.assert_close(y, y_ref, rtol=1e-3, atol=1e-3)
     torch.testing.assert_close(s.float(), s_ref, rtol=1e-3, atol=1e-3)
+
+
+def test_the_ssm_learns_to_carry_a_cue_across_a_hundred_identical_tokens():
+    """Gradients through the whole sequence teach the read-out at the query what only the first tokens showed
+    (benchmarks.ssm_recall at a smaller size): near chance at the start, exact after 200 steps."""
+    from benchmarks.ssm_recall import recall_accuracy
+
+    accuracy = recall_accuracy(gap=100, dt_min=ssm.DT_MIN, steps=200, d_model=64, n_layers=1)
+    assert sum(accuracy[:20]) / 20 < 0.5 and sum(accuracy[-50:]) / 50 > 0.95

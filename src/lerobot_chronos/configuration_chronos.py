@@ -67,6 +67,11 @@ class ChronosConfig(PreTrainedConfig):
         pointnet_dims: widths of the shared per-point MLP eta_pc (eq. point_local_feat).
         ssm_layers, ssm_state_dim, ssm_expand, ssm_conv_width, ssm_head_dim: the Mamba-2 style stack.
         ssm_scan_chunk_size: chunk length of the parallel (SSD) scan used in training.
+        ssm_dt_min: lower end of the heads' initial step sizes Delta (Mamba's dt_min; Delta log-uniform in
+            [ssm_dt_min, 0.1], the decay |A| uniform in [1, 16]), so the slowest initial time constant
+            1 / (Delta |A|) is 1 / ssm_dt_min steps. At Mamba's 1e-3 about 1.6% of the heads start with a time
+            constant over 300 steps (an expected 0.26 of the CPU preset's 16), at 1e-4 about 22%
+            (``docs/results.md``, "How long the SSM remembers at initialisation").
         markovian: ablation, the Markovian policy of eq. markov_policy: the SSM starts from the zero state at
             every step, so y_t depends on x_t alone; the network, losses and deployment are otherwise
             unchanged. It measures what history buys on a task (``docs/results.md``).
@@ -174,6 +179,7 @@ class ChronosConfig(PreTrainedConfig):
     ssm_conv_width: int = 4
     ssm_head_dim: int = 64
     ssm_scan_chunk_size: int = 64
+    ssm_dt_min: float = 1e-3
     markovian: bool = False
     history_window_frames: int | None = None
     history_window_stride: int = 50
@@ -294,6 +300,11 @@ class ChronosConfig(PreTrainedConfig):
             raise ValueError(
                 f"`head_loss_steps` is the number of valid steps per episode whose head losses are taken, a positive "
                 f"integer, or null for every step; got {self.head_loss_steps!r}."
+            )
+        if not 0.0 < self.ssm_dt_min < 0.1:
+            raise ValueError(
+                f"`ssm_dt_min` is the smallest initial step size Delta of the SSM's heads, in (0, 0.1) (0.1 is the "
+                f"largest); got {self.ssm_dt_min!r}."
             )
         self._check_history_window()
         self._check_action_generation()

@@ -175,6 +175,7 @@ class ChronosModel(nn.Module):
             d_conv=config.ssm_conv_width,
             head_dim=config.ssm_head_dim,
             chunk_size=config.ssm_scan_chunk_size,
+            dt_min=config.ssm_dt_min,
         )
         self.condition = HistoryCondition(config.token_dim, config.condition_dim)
         sizes = (action_dim, config.chunk_size, config.condition_dim, config.generator_dim, config.generator_blocks)

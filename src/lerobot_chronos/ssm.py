@@ -51,7 +51,8 @@ try:  # Optional CUDA fast path for ``ssd_scan`` (same numbers; never used on CP
 except ImportError:  # mamba_ssm not installed, or built without its triton ops
     _mamba_chunk_scan = None
 
-# Initial range of the step size Delta_t (log-uniform), as in Mamba.
+# Initial range of the step size Delta_t (log-uniform), as in Mamba; the lower end is a parameter of the
+# mixer (ChronosConfig.ssm_dt_min), DT_MIN its default.
 DT_MIN, DT_MAX = 1e-3, 1e-1
 # Initial range of the decay rates -A_h (uniform), as in Mamba-2.
 A_INIT_RANGE = (1.0, 16.0)
@@ -238,14 +239,22 @@ class Mamba2Mixer(nn.Module):
     u (b, l, d) -> in_proj -> z (b, l, e) gate, [x, B, C] (b, l, e + 2n), dt_raw (b, l, h);
     [x, B, C] -> causal depthwise conv (d_conv) -> SiLU; Delta = softplus(dt_raw + dt_bias);
     A = -exp(A_log); y = scan(x) + D x; out_proj(RMSNorm(y * silu(z))).
+
+    Head h starts with the time constant 1 / (Delta_h |A_h|) steps, Delta_h log-uniform in [dt_min, DT_MAX] and
+    |A_h| uniform in A_INIT_RANGE: from under one step up to 1 / dt_min steps.
     """
 
-    def __init__(self, d_model: int, d_state: int, expand: int, d_conv: int, head_dim: int, chunk_size: int):
+    def __init__(
+        self, d_model: int, d_state: int, expand: int, d_conv: int, head_dim: int, chunk_size: int,
+        dt_min: float = DT_MIN,
+    ):
         super().__init__()
         for name, value in [("d_model", d_model), ("d_state", d_state), ("expand", expand),
                             ("d_conv", d_conv), ("head_dim", head_dim), ("chunk_size", chunk_size)]:
             if value < 1:
                 raise ValueError(f"{name} must be >= 1, got {value}")
+        if not 0.0 < dt_min < DT_MAX:
+            raise ValueError(f"dt_min must lie in (0, {DT_MAX}), got {dt_min}")
         d_inner = expand * d_model
         if d_inner % head_dim != 0:
             raise ValueError(
@@ -253,7 +262,7 @@ class Mamba2Mixer(nn.Module):
                 f"head_dim = {head_dim}"
             )
         self.d_model, self.d_state, self.d_conv, self.chunk_size = d_model, d_state, d_conv, chunk_size
-        self.d_inner, self.head_dim = d_inner, head_dim
+        self.d_inner, self.head_dim, self.dt_min = d_inner, head_dim, dt_min
         self.n_heads = d_inner // head_dim
         self.conv_channels = d_inner + 2 * d_state  # [x, B, C]
 
@@ -273,8 +282,8 @@ class Mamba2Mixer(nn.Module):
         bound = 1.0 / math.sqrt(self.d_conv)  # fan_in of a depthwise filter is d_conv
         nn.init.uniform_(self.conv1d.weight, -bound, bound)
         nn.init.uniform_(self.conv1d.bias, -bound, bound)
-        # Delta = softplus(dt_bias) log-uniform in [DT_MIN, DT_MAX]; dt_bias = softplus^-1(Delta).
-        dt = torch.exp(torch.empty(self.n_heads).uniform_(math.log(DT_MIN), math.log(DT_MAX)))
+        # Delta = softplus(dt_bias) log-uniform in [dt_min, DT_MAX]; dt_bias = softplus^-1(Delta).
+        dt = torch.exp(torch.empty(self.n_heads).uniform_(math.log(self.dt_min), math.log(DT_MAX)))
         self.dt_bias.copy_(dt + torch.log(-torch.expm1(-dt)))
         self.A_log.copy_(torch.log(torch.empty(self.n_heads).uniform_(*A_INIT_RANGE)))
         self.D.fill_(1.0)
@@ -341,10 +350,12 @@ class _MLP(nn.Module):
 class _Block(nn.Module):
     """Pre-LN residual block: x + mixer(LN(x)), then + MLP(LN(.))."""
 
-    def __init__(self, d_model: int, d_state: int, expand: int, d_conv: int, head_dim: int, chunk_size: int):
+    def __init__(
+        self, d_model: int, d_state: int, expand: int, d_conv: int, head_dim: int, chunk_size: int, dt_min: float
+    ):
         super().__init__()
         self.norm_mixer = nn.LayerNorm(d_model)
-        self.mixer = Mamba2Mixer(d_model, d_state, expand, d_conv, head_dim, chunk_size)
+        self.mixer = Mamba2Mixer(d_model, d_state, expand, d_conv, head_dim, chunk_size, dt_min)
         self.norm_mlp = nn.LayerNorm(d_model)
         # The MLP reuses `expand` as its width ratio, so a block has a single width knob.
         self.mlp = _MLP(d_model, expand * d_model)
@@ -369,14 +380,15 @@ class SelectiveSSM(nn.Module):
     """
 
     def __init__(
-        self, d_model: int, n_layers: int, d_state: int, expand: int, d_conv: int, head_dim: int, chunk_size: int
+        self, d_model: int, n_layers: int, d_state: int, expand: int, d_conv: int, head_dim: int, chunk_size: int,
+        dt_min: float = DT_MIN,
     ):
         super().__init__()
         if n_layers < 1:
             raise ValueError(f"n_layers must be >= 1, got {n_layers}")
         self.d_model, self.n_layers = d_model, n_layers
         self.blocks = nn.ModuleList(
-            _Block(d_model, d_state, expand, d_conv, head_dim, chunk_size) for _ in range(n_layers)
+            _Block(d_model, d_state, expand, d_conv, head_dim, chunk_size, dt_min) for _ in range(n_layers)
         )
         self.norm_out = nn.LayerNorm(d_model)
         self.reset_parameters()
