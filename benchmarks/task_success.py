@@ -178,8 +178,9 @@ class TrainingClock:
 
 def run_name(args: argparse.Namespace) -> str:
     """The pair's name in file names and the table: the policy, ``-k<K>`` for another IMLE K, ``-dt<D>`` for the
-    SSM's smallest initial step size D, ``-h<M>`` for head losses at M steps per episode, ``-markovian``, ``-window<K>x<S>`` for the window of K frames at stride S,
-    ``-<ablation>``, ``-<camera>`` from pixels, ``-seed<S>`` for another training seed."""
+    SSM's smallest initial step size D, ``-h<M>`` for head losses at M steps per episode, ``-markovian``,
+    ``-window<K>x<S>`` for the window of K frames at stride S, ``-<ablation>``, ``-<camera>`` from pixels,
+    ``-seed<S>`` for another training seed."""
     return (args.policy + ("" if args.imle_samples is None else f"-k{args.imle_samples}")
             + ("" if args.ssm_dt_min is None else f"-dt{args.ssm_dt_min:g}")
             + ("" if args.head_loss_steps is None else f"-h{args.head_loss_steps}")
@@ -530,8 +531,13 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--imle-samples is a positive number of IMLE candidates, for --policy chronos only")
     if args.eval_workers < 1 or (args.eval_workers > 1 and args.smoothness):
         parser.error("--eval-workers is a positive number of evaluation processes, and --smoothness runs its own (one)")
-    if args.ssm_dt_min is not None and (args.policy != "chronos" or not 0 < args.ssm_dt_min < 0.1):
-        parser.error("--ssm-dt-min is the SSM's smallest initial step size, in (0, 0.1), for --policy chronos only")
+    if args.ssm_dt_min is not None:
+        if args.policy != "chronos":
+            parser.error("--ssm-dt-min is the SSM's smallest initial step size, for --policy chronos only")
+        try:  # the config's own check
+            ChronosConfig(ssm_dt_min=args.ssm_dt_min, device="cpu")
+        except ValueError as error:
+            parser.error(f"--ssm-dt-min is the SSM's smallest initial step size: {error}")
     if args.head_loss_steps is not None and (args.policy != "chronos" or args.head_loss_steps < 1):
         parser.error("--head-loss-steps is a positive number of steps per episode, for --policy chronos only")
     if args.markovian and args.policy != "chronos":

@@ -165,15 +165,14 @@ def test_init_ranges():
 def test_dt_min_sets_the_slowest_initial_time_constant():
     """Delta log-uniform in [dt_min, DT_MAX]: time constants 1 / (Delta |A|) up to 1 / dt_min steps, reaching past
     an episode at dt_min = 1e-4 where Mamba's 1e-3 starts few heads there."""
-    torch.manual_seed(0)
-    model = SelectiveSSM(d_model=64, n_layers=4, d_state=4, expand=2, d_conv=4, head_dim=4, chunk_size=8, dt_min=1e-4)
-    dt = torch.cat([torch.nn.functional.softplus(b.mixer.dt_bias) for b in model.blocks]).detach()
-    assert dt.min() >= 1e-4 * (1 - 1e-5) and dt.max() <= ssm.DT_MAX * (1 + 1e-5) and dt.min() < ssm.DT_MIN
-    tau = {}
+    dt, tau = {}, {}
     for dt_min in (ssm.DT_MIN, 1e-4):
         torch.manual_seed(0)
         mixers = [b.mixer for b in SelectiveSSM(64, 4, 4, 2, 4, 4, 8, dt_min=dt_min).blocks]  # 128 heads
-        tau[dt_min] = torch.cat([1 / (torch.nn.functional.softplus(m.dt_bias) * torch.exp(m.A_log)) for m in mixers]).detach()
+        dt[dt_min] = torch.cat([torch.nn.functional.softplus(m.dt_bias) for m in mixers]).detach()
+        tau[dt_min] = 1 / (dt[dt_min] * torch.cat([torch.exp(m.A_log) for m in mixers]).detach())
+    assert dt[1e-4].min() >= 1e-4 * (1 - 1e-5) and dt[1e-4].max() <= ssm.DT_MAX * (1 + 1e-5)
+    assert dt[1e-4].min() < ssm.DT_MIN
     assert tau[1e-4].max() <= 1e4 and tau[ssm.DT_MIN].max() <= 1e3
     assert (tau[1e-4] > 300).float().mean() > 0.15 > 0.05 > (tau[ssm.DT_MIN] > 300).float().mean()
     with pytest.raises(ValueError, match=r"dt_min must lie in \(0, 0.1\), got 0.1"):
