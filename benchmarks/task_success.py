@@ -25,6 +25,8 @@ encoder reads) and evaluated on this package's env with the top camera and no ob
 --head-loss-steps M trains Chronos with the action head's losses taken at M random valid steps per episode instead
 of every step (ChronosConfig.head_loss_steps; rows chronos-h<M>), the SSM still over the whole episode.
 
+--chunk-size H trains Chronos with action chunks of H steps (ChronosConfig.chunk_size, 16 by default; rows chronos-c<H>).
+
 --markovian trains Chronos's ablation without history (ChronosConfig.markovian, eq. markov_policy): the same
 network, data and budget with the SSM reset at every step, a Markovian baseline that executes like Chronos.
 
@@ -177,11 +179,13 @@ class TrainingClock:
 
 
 def run_name(args: argparse.Namespace) -> str:
-    """The pair's name in file names and the table: the policy, ``-k<K>`` for another IMLE K, ``-dt<D>`` for the
+    """The pair's name in file names and the table: the policy, ``-c<H>`` for another action chunk length H,
+    ``-k<K>`` for another IMLE K, ``-dt<D>`` for the
     SSM's smallest initial step size D, ``-h<M>`` for head losses at M steps per episode, ``-markovian``,
     ``-window<K>x<S>`` for the window of K frames at stride S, ``-<ablation>``, ``-<camera>`` from pixels,
     ``-seed<S>`` for another training seed."""
-    return (args.policy + ("" if args.imle_samples is None else f"-k{args.imle_samples}")
+    return (args.policy + ("" if args.chunk_size is None else f"-c{args.chunk_size}")
+            + ("" if args.imle_samples is None else f"-k{args.imle_samples}")
             + ("" if args.ssm_dt_min is None else f"-dt{args.ssm_dt_min:g}")
             + ("" if args.head_loss_steps is None else f"-h{args.head_loss_steps}")
             + ("-markovian" if args.markovian else "")
@@ -221,6 +225,8 @@ as it comes.
         data, repo_id = cache, f"{repo_id}_image_features"
     if policy == "chronos":  # the episode window matches the task's episode length
         flags = {**flags, "max_episode_length": episode_length(task)}
+        if args.chunk_size is not None:
+            flags["chunk_size"] = args.chunk_size
         if args.imle_samples is not None:
             flags["imle_samples"] = args.imle_samples
         if args.ssm_dt_min is not None:
@@ -488,6 +494,8 @@ def main(argv: list[str] | None = None) -> None:
                         help="evaluate every checkpoint; points go to benchmarks/results/curve_<task>_<policy>_<steps>steps.json")
     parser.add_argument("--evaluate-saved", action="store_true",
                         help="with --curve: evaluate the checkpoints saved so far without training (beside the run, or after it stopped)")
+    parser.add_argument("--chunk-size", type=int,
+                        help="Chronos only: the action chunk length H (ChronosConfig.chunk_size; rows -c<H>)")
     parser.add_argument("--imle-samples", type=int, help="Chronos only: IMLE candidates K (default: ChronosConfig.imle_samples)")
     parser.add_argument("--ssm-dt-min", type=float,
                         help="Chronos only: the SSM heads' smallest initial step size (ChronosConfig.ssm_dt_min)")
@@ -529,6 +537,8 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--task and --policy are required (or --table)")
     if args.imle_samples is not None and (args.policy != "chronos" or args.imle_samples < 1):
         parser.error("--imle-samples is a positive number of IMLE candidates, for --policy chronos only")
+    if args.chunk_size is not None and (args.policy != "chronos" or args.chunk_size < 1):
+        parser.error("--chunk-size is a positive action chunk length, for --policy chronos only")
     if args.eval_workers < 1 or (args.eval_workers > 1 and args.smoothness):
         parser.error("--eval-workers is a positive number of evaluation processes, and --smoothness runs its own (one)")
     if args.ssm_dt_min is not None:

@@ -408,6 +408,19 @@ def test_task_success_names_the_ssm_step_size_run_and_refuses_one_out_of_range(m
         assert done.value.code == 2 and "--ssm-dt-min is the SSM's smallest initial step size" in capsys.readouterr().err
 
 
+def test_task_success_names_the_chunk_length_run_and_refuses_a_bad_one(monkeypatch, capsys):
+    from benchmarks import task_success
+
+    names = []
+    monkeypatch.setattr(task_success, "run", lambda args: names.append(task_success.run_name(args)))
+    task_success.main(["--task", "put_back", "--policy", "chronos", "--chunk-size", "48", "--head-loss-steps", "100"])
+    assert names == ["chronos-c48-h100"]
+    for argv in (["--policy", "chronos", "--chunk-size", "0"], ["--policy", "act", "--chunk-size", "48"]):
+        with pytest.raises(SystemExit) as done:
+            task_success.main(["--task", "put_back", *argv])
+        assert done.value.code == 2 and "--chunk-size is a positive action chunk length" in capsys.readouterr().err
+
+
 def test_wilson_interval_matches_its_closed_forms():
     from benchmarks.common import wilson_interval
 
