@@ -16,14 +16,23 @@ WINDOW steps of episode time, from the raw observation o_t as well: where o_t is
 aliased in the linear sense, and y_t above it is memory.
 
     .venv/bin/python -m benchmarks.memory_probe --policy PATH --task put_back --seeds 1000 1029
+
+On demonstration histories: with ``--demonstrations ROOT`` the seeds are the recording's (the policy's training
+scenes) and the env executes each episode's demonstrated actions throughout while the policy reads every
+observation (``memory_choices --handover`` at the episode's length), so x_t and y_t are the policy's on the very
+histories it was trained on, and the policy's own failures of execution cannot blur the probe:
+
+    .venv/bin/python -m benchmarks.memory_probe --policy PATH --task put_back --seeds 0 19 --demonstrations DATASET_ROOT
 """
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 import torch
 from lerobot.policies.factory import make_pre_post_processors
 
+from benchmarks.memory_choices import demonstration_actions
 from benchmarks.rollouts import ALIASED, TASKS, policy_cameras, record_episode
 from lerobot_chronos.modeling_chronos import ChronosPolicy
 
@@ -74,14 +83,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--policy", required=True)
     parser.add_argument("--task", choices=sorted(TASKS), required=True)
     parser.add_argument("--seeds", type=int, nargs=2, default=[1000, 1029], help="first and last seed")
+    parser.add_argument("--demonstrations", type=Path,
+                        help="the recording whose seeds these are: every episode executes its demonstration's actions")
     args = parser.parse_args(argv)
+    seeds = range(args.seeds[0], args.seeds[1] + 1)
+    demonstrated = ({} if args.demonstrations is None else  # every recorded action: no episode is longer
+                    demonstration_actions(args.demonstrations, args.task, seeds, steps=10**9))
     policy = ChronosPolicy.from_pretrained(args.policy)
     pre, post = make_pre_post_processors(policy.config, pretrained_path=args.policy)
     task = TASKS[args.task]
     env = task.make_env(policy_cameras(policy.config))
     xs, ys, observations, labels, episodes, times = [], [], [], [], [], []
-    for seed in range(args.seeds[0], args.seeds[1] + 1):
-        x, y, o = record_episode(policy, pre, post, env, seed)
+    for seed in seeds:
+        x, y, o = record_episode(policy, pre, post, env, seed, leading_actions=demonstrated.get(seed))
         n = len(x)
         xs.append(x), ys.append(y), observations.append(o)
         labels += [task.remembered(env, seed)] * n

@@ -93,10 +93,10 @@ def run_episode(policy, pre, post, env: gym.Env, seed: int, options: dict | None
             return observations, success
 
 
-def record_episode(policy: ChronosPolicy, pre, post, env: gym.Env, seed: int,
-                   options: dict | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def record_episode(policy: ChronosPolicy, pre, post, env: gym.Env, seed: int, options: dict | None = None,
+                   leading_actions: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(x_t, y_t, raw observation o_t = [joint positions, environment state]) at every control step of one
-    ``run_episode`` of a Chronos policy, each (T, d)."""
+    ``run_episode`` of a Chronos policy (``leading_actions`` as there), each (T, d)."""
     tokens, contexts = [], []
 
     def record() -> None:
@@ -104,6 +104,7 @@ def record_episode(policy: ChronosPolicy, pre, post, env: gym.Env, seed: int,
         tokens.append(step.x[0].clone())
         contexts.append(step.y[0].clone())
 
-    observations, _ = run_episode(policy, pre, post, env, seed, options, on_step=record)
+    observations, _ = run_episode(policy, pre, post, env, seed, options, on_step=record,
+                                  leading_actions=leading_actions)
     raw = np.stack([np.concatenate([o["agent_pos"], o["environment_state"]]) for o in observations[: len(tokens)]])
     return torch.stack(tokens).numpy(), torch.stack(contexts).numpy(), raw

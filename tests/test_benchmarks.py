@@ -167,6 +167,8 @@ def test_a_handover_executes_the_demonstration_before_the_policy_acts(tmp_path, 
     handed, success = rollouts.run_episode(policy, identity, identity, env, 5, leading_actions=actions[:half])
     agreed = [np.array_equal(a["agent_pos"], b["agent_pos"]) for a, b in zip(whole, handed, strict=False)]
     assert all(agreed[: half + 1]) and not any(agreed[half + 2 :]) and not success
+    _, _, o = rollouts.record_episode(policy, identity, identity, env, 5, leading_actions=actions)  # memory_probe's
+    assert np.array_equal(o[:, :14], np.stack([w["agent_pos"] for w in whole[: len(o)]]))  # the demonstration's history
 
     with pytest.raises(ValueError, match="recording of 'put_back', not of --task 'swap'"):
         memory_choices.demonstration_actions(root, "swap", range(5, 6), steps=10)
