@@ -3,6 +3,11 @@ to cpu), with point clouds left in metric units (per-element statistics of an un
 nothing, and the PointNet encoder is permutation-invariant) and camera images left in [0, 1] (the frozen
 backbone normalises them itself, identically in the feature cache and at deployment).
 
+The dataset's standard deviations are floored at ``STD_FLOOR`` before they reach the (un)normaliser: a feature
+that barely moves over the whole dataset (the joints of an arm that stays home) would otherwise be divided by
+its jitter, or by LeRobot's epsilon of 1e-8 where the aggregated std comes out as 0 with a mean a few 1e-6 off,
+and become an input or a target in the hundreds of thousands that drowns every other feature.
+
 ``check_saved_processors`` holds a checkpoint's saved pipelines against its config before LeRobot loads them."""
 
 import json
@@ -25,6 +30,10 @@ from safetensors import SafetensorError, safe_open
 
 from lerobot_chronos.configuration_chronos import OBS_POINT_CLOUD, ChronosConfig
 
+# Floor of every feature's std in the (un)normalisation statistics, in the feature's own units (1e-3 rad of a
+# joint, 1 mm of a position): below it a feature is jitter, not signal, and is left unscaled rather than amplified.
+STD_FLOOR = 1e-3
+
 # The statistics each normalisation mode reads, as LeRobot's normalize_processor does.
 MODE_STATISTICS = {
     NormalizationMode.MEAN_STD: ("mean", "std"),
@@ -41,6 +50,7 @@ def make_chronos_pre_post_processors(
     PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
     PolicyProcessorPipeline[PolicyAction, PolicyAction],
 ]:
+    dataset_stats = floor_std(dataset_stats)
     steps = make_default_policy_processor_steps(config, dataset_stats)
     normalized = {
         k: f
@@ -52,6 +62,17 @@ def make_chronos_pre_post_processors(
         input_steps=[steps.rename_observations, steps.add_batch_dim, steps.to_device, normalize],
         output_steps=[steps.unnormalize, steps.to_cpu],
     )
+
+
+def floor_std(stats: dict[str, dict[str, Any]] | None) -> dict[str, dict[str, Any]] | None:
+    """``stats`` with every feature's "std" raised to at least ``STD_FLOOR`` (a new dict; the others unchanged)."""
+    if stats is None:
+        return None
+    return {
+        key: {**entry, "std": torch.as_tensor(entry["std"], dtype=torch.float32).clamp_min(STD_FLOOR)}
+        if "std" in entry else entry
+        for key, entry in stats.items()
+    }
 
 
 def check_saved_processors(config: ChronosConfig, checkpoint_file: Callable[[str], Path | None]) -> None:
