@@ -535,10 +535,12 @@ def main(argv: list[str] | None = None) -> None:
         return
     if not (args.task and args.policy):
         parser.error("--task and --policy are required (or --table)")
-    if args.imle_samples is not None and (args.policy != "chronos" or args.imle_samples < 1):
-        parser.error("--imle-samples is a positive number of IMLE candidates, for --policy chronos only")
-    if args.chunk_size is not None and (args.policy != "chronos" or args.chunk_size < 1):
-        parser.error("--chunk-size is a positive action chunk length, for --policy chronos only")
+    for flag, what in (("--imle-samples", "a positive number of IMLE candidates"),
+                       ("--chunk-size", "a positive action chunk length"),
+                       ("--head-loss-steps", "a positive number of steps per episode")):
+        value = getattr(args, flag[2:].replace("-", "_"))
+        if value is not None and (args.policy != "chronos" or value < 1):
+            parser.error(f"{flag} is {what}, for --policy chronos only")
     if args.eval_workers < 1 or (args.eval_workers > 1 and args.smoothness):
         parser.error("--eval-workers is a positive number of evaluation processes, and --smoothness runs its own (one)")
     if args.ssm_dt_min is not None:
@@ -548,8 +550,6 @@ def main(argv: list[str] | None = None) -> None:
             ChronosConfig(ssm_dt_min=args.ssm_dt_min, device="cpu")
         except ValueError as error:
             parser.error(f"--ssm-dt-min is the SSM's smallest initial step size: {error}")
-    if args.head_loss_steps is not None and (args.policy != "chronos" or args.head_loss_steps < 1):
-        parser.error("--head-loss-steps is a positive number of steps per episode, for --policy chronos only")
     if args.markovian and args.policy != "chronos":
         parser.error("--markovian is Chronos's ablation without history, for --policy chronos only")
     if args.window_frames is not None or args.window_stride is not None:

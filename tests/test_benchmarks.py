@@ -397,30 +397,22 @@ def test_task_success_names_the_window_run_by_its_frames_and_stride(monkeypatch)
     assert names == ["chronos-window6x50", "chronos-window3x20"]
 
 
-def test_task_success_names_the_ssm_step_size_run_and_refuses_one_out_of_range(monkeypatch, capsys):
+@pytest.mark.parametrize("flag, value, name, bad, message", [
+    ("--ssm-dt-min", "1e-4", "chronos-dt0.0001-h100", "0.1", "--ssm-dt-min is the SSM's smallest initial step size"),
+    ("--chunk-size", "48", "chronos-c48-h100", "0", "--chunk-size is a positive action chunk length"),
+])
+def test_task_success_names_a_chronos_setting_run_and_refuses_a_bad_value(flag, value, name, bad, message,
+                                                                         monkeypatch, capsys):
     from benchmarks import task_success
 
     names = []
     monkeypatch.setattr(task_success, "run", lambda args: names.append(task_success.run_name(args)))
-    task_success.main(["--task", "put_back", "--policy", "chronos", "--ssm-dt-min", "1e-4", "--head-loss-steps", "100"])
-    assert names == ["chronos-dt0.0001-h100"]
-    for argv in (["--policy", "chronos", "--ssm-dt-min", "0.1"], ["--policy", "act", "--ssm-dt-min", "1e-4"]):
+    task_success.main(["--task", "put_back", "--policy", "chronos", flag, value, "--head-loss-steps", "100"])
+    assert names == [name]
+    for argv in (["--policy", "chronos", flag, bad], ["--policy", "act", flag, value]):
         with pytest.raises(SystemExit) as done:
             task_success.main(["--task", "put_back", *argv])
-        assert done.value.code == 2 and "--ssm-dt-min is the SSM's smallest initial step size" in capsys.readouterr().err
-
-
-def test_task_success_names_the_chunk_length_run_and_refuses_a_bad_one(monkeypatch, capsys):
-    from benchmarks import task_success
-
-    names = []
-    monkeypatch.setattr(task_success, "run", lambda args: names.append(task_success.run_name(args)))
-    task_success.main(["--task", "put_back", "--policy", "chronos", "--chunk-size", "48", "--head-loss-steps", "100"])
-    assert names == ["chronos-c48-h100"]
-    for argv in (["--policy", "chronos", "--chunk-size", "0"], ["--policy", "act", "--chunk-size", "48"]):
-        with pytest.raises(SystemExit) as done:
-            task_success.main(["--task", "put_back", *argv])
-        assert done.value.code == 2 and "--chunk-size is a positive action chunk length" in capsys.readouterr().err
+        assert done.value.code == 2 and message in capsys.readouterr().err
 
 
 def test_wilson_interval_matches_its_closed_forms():
