@@ -102,6 +102,8 @@ class FrozenImageEncoder(nn.Module):
             ) from None
         self.trunk.requires_grad_(False)
         self.trunk.eval()
+        if name == "resnet18":  # oneDNN runs its CPU convolutions faster on channels-last tensors
+            self.trunk.to(memory_format=torch.channels_last)
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
 
@@ -116,6 +118,7 @@ class FrozenImageEncoder(nn.Module):
             images = F.interpolate(images, size=self.image_size, mode="bilinear", antialias=True, align_corners=False)
         images = (images - self.mean) / self.std  # (n, 3, h, w)
         if self.name == "resnet18":
+            images = images.contiguous(memory_format=torch.channels_last)
             return self.trunk(images).flatten(2).transpose(1, 2)  # (n, 512, h', w') -> (n, M, 512)
         return self.trunk.forward_features(images)[:, self.trunk.num_prefix_tokens :]  # (n, M, 384) patch tokens
 
