@@ -4,7 +4,13 @@ import pytest
 import torch
 
 from lerobot_chronos.modeling_chronos import ChronosPolicy
-from lerobot_chronos.tokens import FrozenImageEncoder, PointNetEncoder, StateTokenizer, backbone_feature_shape
+from lerobot_chronos.tokens import (
+    FrozenImageEncoder,
+    ImageAdapter,
+    PointNetEncoder,
+    StateTokenizer,
+    backbone_feature_shape,
+)
 from tests.helpers import config_for, episode_dataset, first_frames_batch
 
 
@@ -72,6 +78,20 @@ def test_backbone_chunking_does_not_change_tokens_and_keeps_no_backbone_graph():
     assert all(p.grad is None for p in one.backbone.parameters())
     assert all(p.grad is not None for p in one.adapters.parameters())
     assert one.point_cloud.project.weight.grad is not None
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float16])  # deployment's encoder output, the cache's rows
+def test_image_adapter_standardises_as_eq_feature_standardisation_and_leaves_its_input_alone(dtype):
+    torch.manual_seed(0)
+    adapter = ImageAdapter((6, 8), 5)
+    mean, std = torch.randn(6, 8), torch.rand(6, 8) + 0.5
+    adapter.set_feature_statistics(mean, std, frames=10)
+    features = torch.randn(2, 3, 6, 8).to(dtype)
+    given = features.clone()
+    a = adapter.adapter((features.float() - mean) / std)  # (2, 3, M, out)
+    expected = adapter.rho((torch.softmax(adapter.score(a), dim=-2) * a).sum(dim=-2))
+    torch.testing.assert_close(adapter(features), expected, rtol=1e-6, atol=1e-6)
+    assert torch.equal(features, given)
 
 
 def test_pointnet_is_permutation_invariant():

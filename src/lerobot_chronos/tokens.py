@@ -162,7 +162,8 @@ class ImageAdapter(nn.Module):
         self.statistics_frames.fill_(frames)
 
     def forward(self, features: Tensor) -> Tensor:
-        standardised = (features.to(self.feature_mean.dtype) - self.feature_mean) / self.feature_std  # (..., M, d_f)
+        # (..., M, d_f), standardised in place in one copy: the features of two whole episodes take ~0.2 GB in float32
+        standardised = features.to(self.feature_mean.dtype, copy=True).sub_(self.feature_mean).div_(self.feature_std)
         a = self.adapter(standardised.to(self.score.weight.dtype))  # (..., M, out_dim)
         weights = torch.softmax(self.score(a), dim=-2)  # (..., M, 1)
         return self.rho((weights * a).sum(dim=-2))  # (..., out_dim)
