@@ -39,12 +39,14 @@ STEP_LINE = re.compile(r"step:(\d+) .*?updt_s:([0-9.]+) data_s:([0-9.]+)")
 CHRONOS_FLAGS = [f"--policy.{k}={v}" for k, v in CPU_PRESET.items()] + ["--policy.pretrained_backbone_weights=null"]
 
 
-def run_tree(cmd: list[str], log_path: Path) -> tuple[float, float]:
-    """Run ``cmd`` with its output in ``log_path``; (wall seconds, peak RSS in GB of the process and its children)."""
+def run_tree(cmd: list[str], log_path: Path, env: dict[str, str] | None = None) -> tuple[float, float]:
+    """Run ``cmd`` with its output in ``log_path`` (in ``env``, else this process's environment, offline);
+    (wall seconds, peak RSS in GB of the process and its children)."""
     peak = 0
     start = time.monotonic()
     with log_path.open("w") as out:
-        process = psutil.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env={**os.environ, "HF_HUB_OFFLINE": "1"})
+        env = {**(os.environ if env is None else env), "HF_HUB_OFFLINE": "1"}
+        process = psutil.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env)
         while process.poll() is None:
             try:
                 tree = [process, *process.children(recursive=True)]

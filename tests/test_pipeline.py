@@ -12,7 +12,14 @@ import pytest
 from lerobot.datasets import LeRobotDataset
 from lerobot.envs.configs import AlohaEnv, EnvConfig
 
-from lerobot_chronos.pipeline import MAZE_TASK, episode_length, eval_command, record_command, run_stage
+from lerobot_chronos.pipeline import (
+    GLIBC_KEEP_FREED_BLOCKS,
+    MAZE_TASK,
+    episode_length,
+    eval_command,
+    record_command,
+    run_stage,
+)
 from lerobot_chronos.sim.env_configs import ChronosAlohaEnvConfig
 from lerobot_chronos.sim.env_configs import HiddenGoalMazeEnvConfig
 
@@ -122,3 +129,14 @@ def test_run_stage_exits_with_the_log_tail_when_the_command_fails(tmp_path, caps
     assert message.startswith("train failed (exit 1)") and f"see {log}" in message
     assert message.endswith("step 1 ok\ndiverged\n")
     assert "step 1 ok" in capsys.readouterr().out  # shown live as well
+
+
+def test_run_stage_has_glibc_keep_freed_blocks_unless_the_caller_sets_its_own(tmp_path, monkeypatch):
+    show = "import os; print(os.environ['MALLOC_MMAP_MAX_'], os.environ['MALLOC_TRIM_THRESHOLD_'])"
+    monkeypatch.delenv("MALLOC_MMAP_MAX_", raising=False)
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    run_stage("stage", [sys.executable, "-c", show], tmp_path / "default.log")
+    assert (tmp_path / "default.log").read_text().split() == list(GLIBC_KEEP_FREED_BLOCKS.values())
+    monkeypatch.setenv("MALLOC_MMAP_MAX_", "65536")
+    run_stage("stage", [sys.executable, "-c", show], tmp_path / "own.log")
+    assert (tmp_path / "own.log").read_text().split() == ["65536", GLIBC_KEEP_FREED_BLOCKS["MALLOC_TRIM_THRESHOLD_"]]

@@ -17,14 +17,21 @@ from lerobot_chronos.sim.hidden_goal_maze import env as hidden_goal
 from lerobot_chronos.sim.aloha_tasks import get_task
 
 BIN = Path(sys.executable).parent
+# glibc gives every freed block over its mmap threshold (at most 32 MB) back to the kernel, so a training step that
+# makes such tensors anew page-faults through all of them at every step; with these, glibc reuses freed blocks:
+# 0.83x the seconds of a camera training step, 0.85x of a state-only one, the same peak RSS and the same losses
+# (benchmarks/results/allocator_cost.md). Other allocators ignore them; a caller's own settings win.
+GLIBC_KEEP_FREED_BLOCKS = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": str(10**12)}
 
 
 def run_stage(stage: str, cmd: list[str], log: Path) -> float:
-    """Run one command, its output (stdout and stderr) streamed line by line to the terminal and to ``log``;
-    exit with the log's tail if it fails. Returns seconds."""
+    """Run one command (with ``GLIBC_KEEP_FREED_BLOCKS`` where its environment does not set them), its output
+    (stdout and stderr) streamed line by line to the terminal and to ``log``; exit with the log's tail if it fails.
+    Returns seconds."""
     print(f"\n=== {stage}: {' '.join(cmd)}", flush=True)
     start = time.monotonic()
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "PYTHONUNBUFFERED": "1"}  # the child's lines arrive as written
+    # PYTHONUNBUFFERED: the child's lines arrive as written
+    env = {**GLIBC_KEEP_FREED_BLOCKS, **os.environ, "HF_HUB_OFFLINE": "1", "PYTHONUNBUFFERED": "1"}
     with log.open("w") as f, subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env) as child:
         # newline="": a progress bar's carriage returns stay carriage returns (redrawn in place, as in a terminal)
         for line in io.TextIOWrapper(child.stdout, encoding="utf-8", errors="replace", newline=""):
