@@ -14,9 +14,20 @@ import numpy as np
 import pytest
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
-from benchmarks import breakdown, inference, latency, long_episode, memory_choices, rollouts, scan, training_memory
+from benchmarks import (
+    breakdown,
+    camera_input_gap,
+    inference,
+    latency,
+    long_episode,
+    memory_choices,
+    rollouts,
+    scan,
+    training_memory,
+)
 from lerobot_chronos.configuration_chronos import ChronosConfig
 from lerobot_chronos.modeling_chronos import ChronosPolicy
 from lerobot_chronos.presets import CPU_PRESET
@@ -27,7 +38,8 @@ REPO = Path(__file__).resolve().parents[1]
 ABLATION_STEPS = 3000  # the budget of the ablation rows in docs/results.md
 RESULTS = REPO / "benchmarks" / "results"
 MODULES = ["inference", "latency", "long_episode", "scan", "training_memory", "breakdown", "task_success",
-           "memory_choices", "memory_probe", "representation_figure", "expert_success", "training_cost", "smoothness"]
+           "memory_choices", "memory_probe", "representation_figure", "expert_success", "training_cost", "smoothness",
+           "allocator_cost", "camera_input_gap"]
 
 
 @pytest.fixture()
@@ -176,6 +188,47 @@ def test_a_handover_executes_the_demonstration_before_the_policy_acts(tmp_path, 
         memory_choices.demonstration_actions(root, "put_back", range(5, 7), steps=10)
     with pytest.raises(SystemExit):
         memory_choices.main(["--task", "put_back", "--policy", str(tmp_path), "--handover", "100"])
+
+
+def test_camera_input_gap_feeds_the_recordings_decoded_frame_of_each_step_in_place_of_the_render(tmp_path, threads):
+    """camera_input_gap: with the env's own renders passed as the frames, the pass is the render pass exactly (the
+    same draws, the same actions executed); the recording's decoded AV1 frame of step t is the render of step t
+    up to the codec's error, nearer to it than to the render 20 steps later, and it changes the policy's actions."""
+    torch.set_num_threads(int(threads))
+    root = tmp_path / "put_back_top"
+    record.record_dataset("put_back", root, num_episodes=1, start_seed=5, cameras=["top"], image_height=240,
+                          image_width=320, environment_state=False, video=True, progress=False)
+    steps = 60
+    actions = memory_choices.demonstration_actions(root, "put_back", range(5, 6), steps=steps)[5]
+    env = rollouts.TASKS["put_back"].make_env(["top"])
+    observation, _ = env.reset(seed=5)
+    renders = []
+    for action in actions:
+        renders.append(observation["pixels"]["top"].copy())
+        observation, *_ = env.step(action)
+    policy = ChronosPolicy(ChronosConfig(
+        input_features={
+            OBS_STATE: PolicyFeature(type=FeatureType.STATE, shape=observation["agent_pos"].shape),
+            "observation.images.top": PolicyFeature(type=FeatureType.VISUAL, shape=(3, 240, 320)),
+        },
+        output_features={ACTION: PolicyFeature(type=FeatureType.ACTION, shape=env.action_space.shape)},
+        standardize_image_features=False,
+        **{**CPU_PRESET, "pretrained_backbone_weights": None, "backbone_image_size": (48, 64)},
+    )).eval()
+    identity = lambda batch: batch  # noqa: E731  the random policy's units are the env's
+    render = camera_input_gap.teacher_forced_errors(policy, identity, identity, env, 5, actions)
+    assert render.shape == (steps,) and np.isfinite(render).all()
+    again = camera_input_gap.teacher_forced_errors(policy, identity, identity, env, 5, actions, {"top": renders})
+    assert np.array_equal(render, again)
+
+    dataset = LeRobotDataset("local/put_back", root=root)
+    decoded = camera_input_gap.decoded_frames(dataset, 0, ["top"], steps)["top"]
+    assert len(decoded) == steps and decoded[0].shape == renders[0].shape and decoded[0].dtype == np.uint8
+    gap = lambda a, b: np.abs(a.astype(float) - b.astype(float)).mean()  # noqa: E731
+    assert all(gap(decoded[t], renders[t]) < min(2.0, gap(decoded[t], renders[t + 20])) for t in range(0, steps - 20, 10))
+    from_decoded = camera_input_gap.teacher_forced_errors(policy, identity, identity, env, 5, actions, {"top": decoded})
+    assert not np.array_equal(render, from_decoded)
+    assert [part[:2] for part in camera_input_gap.part_means(render)] == [[0, 14], [15, 29], [30, 44], [45, 59]]
 
 
 @pytest.mark.parametrize(
