@@ -57,8 +57,7 @@ def report(results: dict) -> str:
         "# glibc's malloc settings and the cost of a training step",
         "",
         f"Machine: {machine['cpu_model']}, {machine['logical_cores']} logical cores, torch {machine['torch']}, "
-        f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}, load average {results['load_average']} "
-        f"at the end. Keeping freed blocks: {' '.join(f'{k}={v}' for k, v in KEEP_FREED.items())}.",
+        f"{machine['torch_threads']} torch thread(s), load average {results['load_average']} at the end. Keeping freed blocks: {' '.join(f'{k}={v}' for k, v in KEEP_FREED.items())}.",
         "",
         "| config | candidate | s / optimizer step (median) | ratio to defaults (paired) | peak RSS (GB) | losses |",
         "|---|---|---:|---:|---:|---|",
