@@ -59,7 +59,11 @@ BACKBONE_FILE = "backbone.safetensors"
 CACHE_COMMAND = "lerobot-chronos-cache-features"
 FEATURES_TENSOR = "features"  # the one tensor of a camera's file
 FEATURES_DTYPE = "F16"  # safetensors' name of torch.float16
-FEATURE_STD_FLOOR = 1e-2  # eq. feature_standardisation; typical frame-to-frame deviations are 0.1-1 (random ResNet18)
+# eq. feature_standardisation: the floor of a (location, channel)'s deviation. Most of a random ResNet18's features
+# barely move over a static scene (median deviation 0.02 on put_back_long); divided by so small a deviation, the
+# video codec's artefacts in the training frames grow to the size of real motion and the policy learns to read
+# them, which the camera at deployment does not show (benchmarks/feature_codec_gap.py measures the ratio).
+FEATURE_STD_FLOOR = 0.1
 STATISTICS_ROWS = 1024  # cached frames per read when computing the statistics
 # Frames the estimate of eq. feature_standardisation without a cache reads, and the fewest it accepts
 # (estimated_feature_statistics; their accuracy is measured in docs/method.md, eq. feature_standardisation).
