@@ -364,17 +364,16 @@ def _type_name(hint) -> str:
     return str(hint) if get_origin(hint) else hint.__name__
 
 
-def feature_statistics(chunks) -> tuple[Tensor, Tensor]:
+def feature_statistics(chunks, floor: float = FEATURE_STD_FLOOR) -> tuple[Tensor, Tensor]:
     """Mean and standard deviation (M, d_f) over the frames of an iterable of (n, M, d_f) chunks of F_t, summed in
-    float64; the deviation is floored at FEATURE_STD_FLOOR, since a ReLU channel can be zero on every training
-    frame and positive on a new one."""
+    float64; the deviation is floored at ``floor`` (FEATURE_STD_FLOOR: see there why)."""
     count, total, squares = 0, 0.0, 0.0
     for chunk in chunks:
         chunk = chunk.to(torch.float64)
         count, total, squares = count + len(chunk), total + chunk.sum(0), squares + chunk.square().sum(0)
     mean = total / count
     std = (squares / count - mean.square()).clamp_min(0).sqrt()
-    return mean.float(), std.clamp_min(FEATURE_STD_FLOOR).float()
+    return mean.float(), std.clamp_min(floor).float()
 
 
 def estimated_feature_statistics(
