@@ -20,6 +20,7 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from benchmarks import (
     breakdown,
     camera_input_gap,
+    feature_codec_gap,
     inference,
     latency,
     long_episode,
@@ -28,6 +29,7 @@ from benchmarks import (
     scan,
     training_memory,
 )
+from lerobot_chronos import feature_cache
 from lerobot_chronos.configuration_chronos import ChronosConfig
 from lerobot_chronos.modeling_chronos import ChronosPolicy
 from lerobot_chronos.presets import CPU_PRESET
@@ -39,7 +41,7 @@ ABLATION_STEPS = 3000  # the budget of the ablation rows in docs/results.md
 RESULTS = REPO / "benchmarks" / "results"
 MODULES = ["inference", "latency", "long_episode", "scan", "training_memory", "breakdown", "task_success",
            "memory_choices", "memory_probe", "representation_figure", "expert_success", "training_cost", "smoothness",
-           "allocator_cost", "camera_input_gap"]
+           "allocator_cost", "camera_input_gap", "feature_codec_gap"]
 
 
 @pytest.fixture()
@@ -229,6 +231,38 @@ def test_camera_input_gap_feeds_the_recordings_decoded_frame_of_each_step_in_pla
     from_decoded = camera_input_gap.teacher_forced_errors(policy, identity, identity, env, 5, actions, {"top": decoded})
     assert not np.array_equal(render, from_decoded)
     assert [part[:2] for part in camera_input_gap.part_means(render)] == [[0, 14], [15, 29], [30, 44], [45, 59]]
+
+
+def test_feature_codec_gap_is_the_codec_against_the_motion_in_units_of_the_floored_deviation(tmp_path, capsys):
+    """feature_codec_gap: decoded features that move at a constant rate per channel, renders a fixed offset away;
+    the gap, the motion over the lag and their ratio are the closed forms at each floor of the deviation (the raw
+    deviation at floor 0), and the report renders from the JSON alone."""
+    steps, lag = 30, 10
+    rate = torch.tensor([[0.01, 0.2, 1.0], [0.05, 0.0, 0.3]], dtype=torch.float64)  # (M, d_f) change per step
+    offset = torch.tensor([[0.02, 0.02, 0.5], [0.0, 0.1, 0.3]], dtype=torch.float64)  # the codec's, per channel
+    std = torch.tensor([[0.005, 0.05, 2.0], [0.02, 0.001, 0.3]], dtype=torch.float64)
+    decoded = torch.arange(steps, dtype=torch.float64)[:, None, None] * rate + 3.0
+    floors = [0.0, 0.01, 0.1]
+    rows = feature_codec_gap.codec_gaps(decoded + offset, decoded, std, floors, lag)
+    for row, floor in zip(rows, floors, strict=True):
+        scale = std.clamp_min(floor)
+        assert row["floor"] == floor
+        assert row["codec_gap"] == pytest.approx(float((offset / scale).mean()), rel=1e-9)
+        assert row["motion"] == pytest.approx(float((lag * rate / scale).mean()), rel=1e-9)
+        assert row["ratio"] == pytest.approx(row["codec_gap"] / row["motion"], rel=1e-12)
+    assert rows[0]["codec_gap"] > rows[1]["codec_gap"] > rows[2]["codec_gap"]  # a higher floor shrinks the codec's share
+    assert rows[0]["ratio"] > rows[2]["ratio"]
+    constant = torch.stack([decoded[0]] * 4)  # a channel that never moves has deviation 0 before any floor
+    assert bool((feature_cache.feature_statistics([constant], floor=0)[1] == 0).all())
+
+    results = {"task": "put_back", "seeds": [0, 0], "steps": steps, "lag": lag, "command": "python -m x",
+               "machine": "test", "feature_std_floor": 0.1, "pixel_gap": 0.001,
+               "std_quantiles": {"0.1": 0.01, "0.5": 0.02, "0.9": 0.3}, "rows": rows}
+    (tmp_path / "gap.json").write_text(json.dumps(results))
+    feature_codec_gap.main(["--render", str(tmp_path / "gap.json")])
+    report = capsys.readouterr().out
+    assert f"| 0.1 (FEATURE_STD_FLOOR) | {rows[2]['codec_gap']:.3f} | {rows[2]['motion']:.3f} | {rows[2]['ratio']:.2f} |" in report
+    assert report.count("FEATURE_STD_FLOOR") == 1
 
 
 @pytest.mark.parametrize(
