@@ -20,10 +20,17 @@ seed, success, sum of rewards, steps, mean absolute jerk and chunk-boundary jump
 normalised by the mean and standard deviation of the checkpoint's action statistics, whatever the policy's own
 normalisation mode, so that policies trained on the same data compare on one scale. Only policies that expose
 ``last_chunk`` (Chronos) report the chunk jump; for others it is null.
+
+``--workers=W --block=B`` (both optional once one is given; B defaults to 10) splits the episodes into blocks of B
+consecutive seeds, each evaluated by its own process as ``lerobot-chronos-eval-parallel`` runs lerobot-eval's
+(``lerobot_chronos.parallel_eval``: each block seeded at its first seed, W at a time, a finished block reused), and
+merges their episodes in seed order into one ``smoothness.json``: the same for any W, not the same episodes as one
+process over all the seeds, whose policy draws carry on from batch to batch.
 """
 
 import json
 import logging
+import os
 import sys
 from collections import Counter
 from contextlib import contextmanager
@@ -44,11 +51,13 @@ from lerobot.utils.utils import init_logging
 
 from benchmarks.memory_choices import CHOICES, outcome
 from benchmarks.rollouts import TASKS
+from lerobot_chronos.parallel_eval import check_blocks, flag_values, run_blocks
 from lerobot_chronos.sim.hidden_goal_maze.env import GOAL_NAMES
 from lerobot_chronos.sim.hidden_goal_maze.env import TASK_NAME as MAZE_TASK
 from lerobot_chronos.smoothness import chunk_boundary_jump, mean_absolute_jerk, normalise_actions
 
 RESULT_FILE = "smoothness.json"
+BLOCK_OPTIONS = ("--workers", "--block")  # this command's own flags, not lerobot-eval's
 
 
 class ChunkRecorder:
@@ -218,6 +227,41 @@ def evaluate_main(cfg: EvalPipelineConfig) -> dict:
     return result
 
 
+def merge_blocks(parts: list[dict]) -> dict:
+    """One result from blocks (each ``{"checkpoint_sha256", "seeds", "result"}``, the result being the block's
+    smoothness.json): episodes in seed order, numbered again, and their summary; refused as
+    ``parallel_eval.check_blocks`` refuses (blocks of different checkpoints, or sharing a seed)."""
+    fingerprint = check_blocks(parts)
+    episodes = sorted((e for p in parts for e in p["result"]["per_episode"]), key=lambda e: e["seed"])
+    episodes = [{**e, "episode_ix": i} for i, e in enumerate(episodes)]
+    return {"units": parts[0]["result"]["units"], "overall": summary(episodes), "per_episode": episodes,
+            "checkpoint_sha256": fingerprint,
+            "blocks": [{"seeds": [p["seeds"][0], p["seeds"][-1]], "eval_s": p["eval_s"]} for p in parts]}
+
+
+def evaluate_in_blocks(flags: list[str], workers: int, block: int) -> dict:
+    """The evaluation of lerobot-eval ``flags`` in blocks of ``block`` seeds on ``workers`` processes (this command
+    each), merged into ``<output_dir>/smoothness.json``."""
+    parts = run_blocks([sys.executable, "-m", "benchmarks.smoothness"], RESULT_FILE, flags, workers, block)
+    result = {"command": " ".join(sys.argv), **merge_blocks(parts), "workers": workers}
+    (Path(flag_values(flags)["--output_dir"]) / RESULT_FILE).write_text(json.dumps(result, indent=2))
+    logging.info("Success and smoothness: %s (%d blocks)", result["overall"], len(parts))
+    return result
+
+
+def block_options(argv: list[str]) -> tuple[dict[str, int] | None, list[str]]:
+    """This command's ``--workers``/``--block`` (None if neither is given) and the lerobot-eval flags left."""
+    given = {f.split("=", 1)[0]: f.split("=", 1)[1] for f in argv if f.split("=", 1)[0] in BLOCK_OPTIONS}
+    flags = [f for f in argv if f.split("=", 1)[0] not in BLOCK_OPTIONS]
+    if not given:
+        return None, flags
+    options = {"--workers": os.cpu_count(), "--block": 10, **given}
+    try:
+        return {name.lstrip("-"): int(value) for name, value in options.items()}, flags
+    except ValueError:
+        raise ValueError(f"--workers and --block are numbers of processes and of seeds; got {given}.") from None
+
+
 @contextmanager
 def _command_line(argv: list[str] | None):
     """LeRobot's parser and EvalPipelineConfig read the command line from sys.argv: give them ``argv``."""
@@ -231,8 +275,17 @@ def _command_line(argv: list[str] | None):
 
 
 def main(argv: list[str] | None = None) -> dict:
-    with _command_line(argv):
-        init_logging()
+    try:
+        options, flags = block_options(sys.argv[1:] if argv is None else argv)
+    except ValueError as error:
+        sys.exit(str(error))
+    init_logging()
+    if options is not None:
+        try:
+            return evaluate_in_blocks(flags, options["workers"], options["block"])
+        except (ValueError, RuntimeError) as error:
+            sys.exit(str(error))
+    with _command_line(flags):
         register_third_party_plugins()
         return evaluate_main()
 

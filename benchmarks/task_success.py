@@ -38,7 +38,8 @@ steps apart at every step (S = 50 by default; K = 6 is LeRobot's pi05 MEM settin
 regression, diffusion, no_bridge; rows chronos-<KEY>); --seed S another training seed (rows ...-seed<S>);
 --smoothness evaluates with benchmarks.smoothness (lerobot-eval's own rollouts and episode seeds, the executed
 actions kept) and adds the mean absolute jerk and the chunk-boundary jump to the row, and on a memory task each
-line of the choice analysis (benchmarks.memory_choices, read on the same episodes); --eval-bridge-steps N
+line of the choice analysis (benchmarks.memory_choices, read on the same episodes); with --eval-workers W both
+evaluations run blocks of 10 seeds on W processes (each block seeded at its first seed); --eval-bridge-steps N
 evaluates the finished run again with N bridge integration steps (the same weights; rows ...-bridge<N>);
 --ablation-tables prints both tables from the rows evaluated with --smoothness, seeds pooled, with the paper's
 figure of each row beside ours (its setup and budget, not ours: for the ordering only):
@@ -313,7 +314,8 @@ as it comes.
         if args.eval_bridge_steps is not None:
             command.append(f"--policy.bridge_steps={args.eval_bridge_steps}")
         if args.smoothness:  # lerobot-eval's rollouts with the same seeds, the executed actions kept
-            command = [sys.executable, "-m", "benchmarks.smoothness", *command[1:]]
+            blocks = [f"--workers={args.eval_workers}", "--block=10"] if args.eval_workers > 1 else []
+            command = [sys.executable, "-m", "benchmarks.smoothness", *blocks, *command[1:]]
         elif args.eval_workers > 1:  # blocks of 10 seeds, one lerobot-eval each, on W processes (parallel_eval.py)
             command = [str(BIN / "lerobot-chronos-eval-parallel"), f"--workers={args.eval_workers}", "--block=10", "--",
                        *command[1:]]
@@ -483,7 +485,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--eval-episodes", type=int, default=50)
     parser.add_argument("--eval-seed", type=int, default=1000)
     parser.add_argument("--eval-workers", type=int, default=1,
-                        help="evaluate on W processes with lerobot-chronos-eval-parallel (blocks of 10 seeds); 1: one lerobot-eval")
+                        help="evaluate on W processes in blocks of 10 seeds (lerobot-chronos-eval-parallel, or "
+                             "benchmarks.smoothness --workers); 1: one process")
     parser.add_argument("--work", type=Path, default=Path("outputs/benchmarks"), help="data, checkpoints, logs")
     parser.add_argument("--resume", action="store_true",
                         help="continue the pair's interrupted run in --work at its own --steps (one schedule), then evaluate")
@@ -541,8 +544,8 @@ def main(argv: list[str] | None = None) -> None:
         value = getattr(args, flag[2:].replace("-", "_"))
         if value is not None and (args.policy != "chronos" or value < 1):
             parser.error(f"{flag} is {what}, for --policy chronos only")
-    if args.eval_workers < 1 or (args.eval_workers > 1 and args.smoothness):
-        parser.error("--eval-workers is a positive number of evaluation processes, and --smoothness runs its own (one)")
+    if args.eval_workers < 1:
+        parser.error("--eval-workers is a positive number of evaluation processes")
     if args.ssm_dt_min is not None:
         if args.policy != "chronos":
             parser.error("--ssm-dt-min is the SSM's smallest initial step size, for --policy chronos only")

@@ -102,3 +102,32 @@ def test_parallel_blocks_merge_to_the_same_episodes_as_one_process(checkpoint, t
            f"--output_dir={tmp_path / 'workers2'}"]
     assert subprocess.run(cmd, capture_output=True, env=ENV, timeout=600).returncode == 0
     assert record.stat().st_mtime_ns == written  # reused, not evaluated again
+
+
+def test_smoothness_in_parallel_blocks_merges_to_its_blocks_run_alone(checkpoint, tmp_path):
+    """benchmarks.smoothness --workers --block, 4 episodes in blocks of 2: on 2 workers and on 1 the merged episodes
+    (seeds, successes, rewards, jerk, chunk jump) are equal and in seed order, and the second block is what
+    benchmarks.smoothness gives for its two seeds alone."""
+    flags = [f"--policy.path={checkpoint}", "--env.type=chronos_aloha", "--env.task=transfer_cube",
+             "--env.episode_length=20", "--eval.n_episodes=4", "--seed=7"]
+    episodes = {}
+    for workers in (2, 1):
+        out = tmp_path / f"workers{workers}"
+        cmd = [sys.executable, "-m", "benchmarks.smoothness", f"--workers={workers}", "--block=2", *flags,
+               f"--output_dir={out}"]
+        result = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600)
+        assert result.returncode == 0, result.stderr[-4000:]
+        merged = json.loads((out / "smoothness.json").read_text())
+        episodes[workers] = merged["per_episode"]
+        assert merged["overall"]["n_episodes"] == 4 and [b["seeds"] for b in merged["blocks"]] == [[7, 8], [9, 10]]
+    assert episodes[2] == episodes[1]
+    assert [e["seed"] for e in episodes[2]] == [7, 8, 9, 10] and [e["episode_ix"] for e in episodes[2]] == [0, 1, 2, 3]
+
+    alone = tmp_path / "alone"
+    cmd = [sys.executable, "-m", "benchmarks.smoothness", *flags[:-2], "--eval.n_episodes=2", "--eval.batch_size=2",
+           "--seed=9", f"--output_dir={alone}"]
+    result = subprocess.run(cmd, capture_output=True, text=True, env={"OMP_NUM_THREADS": "1", **ENV}, timeout=600)
+    assert result.returncode == 0, result.stderr[-4000:]
+    plain = json.loads((alone / "smoothness.json").read_text())["per_episode"]
+    keys = ("seed", "success", "sum_reward", "steps", "mean_abs_jerk", "chunk_jump")
+    assert [[e[k] for k in keys] for e in plain] == [[e[k] for k in keys] for e in episodes[2][2:]]

@@ -9,7 +9,8 @@ from lerobot_chronos.parallel_eval import blocks, evaluate, merge_blocks
 def _block(seeds, successes, fingerprint="a" * 64):
     rewards = [float(10 * s) for s in seeds]
     return {"checkpoint_sha256": fingerprint, "seeds": seeds,
-            "metrics": {"sum_rewards": rewards, "max_rewards": [r / 10 for r in rewards], "successes": successes}}
+            "result": {"per_task": [{"metrics": {"sum_rewards": rewards, "max_rewards": [r / 10 for r in rewards],
+                                                 "successes": successes}}]}}
 
 
 def test_blocks_cover_the_seeds_once_in_consecutive_runs():

@@ -124,3 +124,35 @@ def test_choice_recorder_reads_each_sub_envs_scene_and_what_its_episode_remember
     assert memory_task(ChronosAlohaEnvConfig(task="put_back_long")) == "put_back_long"
     assert memory_task(ChronosAlohaEnvConfig(task="insertion")) is None
     assert memory_task(HiddenGoalMazeEnvConfig()) == "hidden_goal_maze"
+
+
+def test_smoothness_blocks_merge_in_seed_order_with_their_choices():
+    """benchmarks.smoothness's blocks: merged in seed order whatever order they finish, numbered again, the choice
+    lines counted over all of them; blocks of two checkpoints or sharing a seed are refused; --workers/--block are
+    this command's, every other flag is lerobot-eval's."""
+    from benchmarks.smoothness import block_options, merge_blocks
+
+    def block(seeds, choices, fingerprint="a" * 64):
+        episodes = [{"episode_ix": i, "seed": s, "success": c == "success", "sum_reward": float(s), "steps": 10,
+                     "mean_abs_jerk": float(s), "chunk_jump": None, "choice": c}
+                    for i, (s, c) in enumerate(zip(seeds, choices, strict=True))]
+        return {"checkpoint_sha256": fingerprint, "seeds": seeds, "eval_s": 1.0,
+                "result": {"units": "u", "per_episode": episodes}}
+
+    late, early = block([12, 13], ["success", "wrong choice"]), block([10, 11], ["success", "success"])
+    merged = merge_blocks([late, early])
+    assert [e["seed"] for e in merged["per_episode"]] == [10, 11, 12, 13]
+    assert [e["episode_ix"] for e in merged["per_episode"]] == [0, 1, 2, 3]
+    assert merged["overall"]["pc_success"] == 75.0 and merged["overall"]["mean_abs_jerk"] == pytest.approx(11.5)
+    assert merged["overall"]["choices"] == {"success": 3, "wrong choice": 1}
+    assert merged["per_episode"] == merge_blocks([early, late])["per_episode"]
+    with pytest.raises(ValueError, match="disagree on the checkpoint"):
+        merge_blocks([early, block([12], ["success"], fingerprint="b" * 64)])
+    with pytest.raises(ValueError, match=r"overlap in seeds \[11\]"):
+        merge_blocks([early, block([11, 12], ["success", "success"])])
+
+    assert block_options(["--seed=3", "--policy.path=p"]) == (None, ["--seed=3", "--policy.path=p"])
+    options, flags = block_options(["--workers=2", "--seed=3"])
+    assert options == {"workers": 2, "block": 10} and flags == ["--seed=3"]
+    with pytest.raises(ValueError, match="numbers of processes"):
+        block_options(["--block=ten"])
