@@ -22,7 +22,6 @@ CACHE_ROOT its feature cache (``lerobot-chronos-cache-features``), the seeds the
 
 import argparse
 import json
-import platform
 import sys
 from pathlib import Path
 
@@ -33,6 +32,7 @@ from lerobot.utils.constants import OBS_IMAGES
 from safetensors import safe_open
 
 from benchmarks.camera_input_gap import decoded_frames
+from benchmarks.common import machine_info
 from benchmarks.memory_choices import demonstration_actions
 from benchmarks.rollouts import TASKS
 from lerobot_chronos.feature_cache import (
@@ -45,7 +45,7 @@ from lerobot_chronos.feature_cache import (
 from lerobot_chronos.sim.dataset_writer import SIDECAR
 from lerobot_chronos.tokens import FrozenImageEncoder
 
-FLOORS = [0.0, 0.01, 0.05, 0.1, 0.2, 0.5]
+FLOORS = [0.001, 0.01, 0.05, 0.1, 0.2, 0.5]  # positive: some features never move in a cache (deviation 0)
 LAG = 10  # steps of the scene's motion the codec gap is compared with
 ENCODE_CHUNK = 32  # renders per call of the frozen encoder
 
@@ -74,12 +74,12 @@ def encoded(encoder: FrozenImageEncoder, frames: np.ndarray) -> torch.Tensor:
 def codec_gaps(render: torch.Tensor, decoded: torch.Tensor, std: torch.Tensor, floors: list[float],
                lag: int) -> list[dict]:
     """For each floor: the mean codec gap and the mean ``lag``-step motion of standardised features, and their
-    ratio. render, decoded: (T, M, d_f) F_t of the same steps; std: (M, d_f) the unfloored deviation."""
+    ratio. render, decoded: (T, M, d_f) F_t of the same steps; std: (M, d_f) the unfloored deviation; floors > 0."""
     codec = (render.double() - decoded.double()).abs()  # (T, M, d_f)
     motion = (decoded[lag:].double() - decoded[:-lag].double()).abs()  # (T - lag, M, d_f)
     rows = []
     for floor in floors:
-        scale = std.double().clamp_min(floor) if floor > 0 else std.double()
+        scale = std.double().clamp_min(floor)
         gap, change = float((codec / scale).mean()), float((motion / scale).mean())
         rows.append({"floor": floor, "codec_gap": gap, "motion": change, "ratio": gap / change})
     return rows
@@ -125,6 +125,8 @@ def main(argv: list[str] | None = None) -> None:
         return
     if args.task is None or args.demonstrations is None or args.cache is None:
         parser.error("--task, --demonstrations and --cache are required to measure")
+    if min(args.floors) <= 0:
+        parser.error(f"--floors must be positive (a feature that never moves has deviation 0); got {args.floors}")
     cache = FeatureCache(args.cache)
     cameras = list(cache.manifest.cameras)
     if len(cameras) != 1:
@@ -149,11 +151,12 @@ def main(argv: list[str] | None = None) -> None:
         pixels = np.stack(decoded_frames(dataset, episode, [name], len(frames))[name])
         pixel_gaps.append(float(np.abs(frames.astype(np.float64) - pixels).mean()) / 255)
     rows = [codec_gaps(r, d, std, args.floors, args.lag) for r, d in zip(renders, decodeds, strict=True)]
+    info = machine_info(torch.get_num_threads())
     averaged = [{k: float(np.mean([seed_rows[i][k] for seed_rows in rows])) for k in rows[0][i]} for i in range(len(args.floors))]
     results = {
         "task": args.task, "seeds": list(args.seeds), "steps": int(sum(len(r) for r in renders)), "lag": args.lag,
         "command": "python -m benchmarks.feature_codec_gap " + " ".join(sys.argv[1:] if argv is None else argv),
-        "machine": f"{platform.machine()} {platform.processor() or platform.platform()}, {torch.get_num_threads()} torch thread(s)",
+        "machine": f"{info['cpu_model']}, {info['logical_cores']} cores, {info['torch_threads']} torch thread(s)",
         "feature_std_floor": FEATURE_STD_FLOOR,
         "std_quantiles": {str(q): float(std.flatten().quantile(q)) for q in (0.1, 0.5, 0.9)},
         "pixel_gap": float(np.mean(pixel_gaps)), "rows": averaged, "per_seed": rows,

@@ -235,14 +235,14 @@ def test_camera_input_gap_feeds_the_recordings_decoded_frame_of_each_step_in_pla
 
 def test_feature_codec_gap_is_the_codec_against_the_motion_in_units_of_the_floored_deviation(tmp_path, capsys):
     """feature_codec_gap: decoded features that move at a constant rate per channel, renders a fixed offset away;
-    the gap, the motion over the lag and their ratio are the closed forms at each floor of the deviation (the raw
-    deviation at floor 0), and the report renders from the JSON alone."""
+    the gap, the motion over the lag and their ratio are the closed forms at each floor of the deviation, a floor
+    of 0 is refused, and the report renders from the JSON alone."""
     steps, lag = 30, 10
     rate = torch.tensor([[0.01, 0.2, 1.0], [0.05, 0.0, 0.3]], dtype=torch.float64)  # (M, d_f) change per step
     offset = torch.tensor([[0.02, 0.02, 0.5], [0.0, 0.1, 0.3]], dtype=torch.float64)  # the codec's, per channel
     std = torch.tensor([[0.005, 0.05, 2.0], [0.02, 0.001, 0.3]], dtype=torch.float64)
     decoded = torch.arange(steps, dtype=torch.float64)[:, None, None] * rate + 3.0
-    floors = [0.0, 0.01, 0.1]
+    floors = [0.001, 0.01, 0.1]
     rows = feature_codec_gap.codec_gaps(decoded + offset, decoded, std, floors, lag)
     for row, floor in zip(rows, floors, strict=True):
         scale = std.clamp_min(floor)
@@ -261,6 +261,9 @@ def test_feature_codec_gap_is_the_codec_against_the_motion_in_units_of_the_floor
     (tmp_path / "gap.json").write_text(json.dumps(results))
     feature_codec_gap.main(["--render", str(tmp_path / "gap.json")])
     report = capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        feature_codec_gap.main(["--task", "put_back", "--demonstrations", "d", "--cache", "c", "--floors", "0", "0.1"])
+    assert "--floors must be positive" in capsys.readouterr().err
     assert f"| 0.1 (FEATURE_STD_FLOOR) | {rows[2]['codec_gap']:.3f} | {rows[2]['motion']:.3f} | {rows[2]['ratio']:.2f} |" in report
     assert report.count("FEATURE_STD_FLOOR") == 1
 
