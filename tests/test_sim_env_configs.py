@@ -17,6 +17,7 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from lerobot_chronos.sim import aloha_scripted, record
 from lerobot_chronos.sim.act_tasks import INSERTION, TRANSFER_CUBE
 from lerobot_chronos.sim.env_configs import ChronosAlohaEnvConfig
+from lerobot_chronos.sim.gym_env import ChronosAlohaEnv
 from lerobot_chronos.sim.rendering import CameraRig
 
 
@@ -161,6 +162,23 @@ def test_pixel_env_renders_like_the_recorder():
     aloha_scripted.set_configuration(physics, replay.qpos[0])
     recorded = CameraRig(physics, ["top"], 48, 64, "fast").render()["top"]
     np.testing.assert_array_equal(recorded, observation["pixels"]["top"][0])
+
+
+def test_a_kept_camera_observation_is_not_overwritten_by_the_next_step():
+    env = ChronosAlohaEnv(task="transfer_cube", cameras=["top"], observation_height=48, observation_width=64)
+    try:
+        first, _ = env.reset(seed=0)
+        kept = first["pixels"]["top"].copy()
+        frame = env.render()
+        kept_frame = frame.copy()
+        for _ in range(10):
+            later, *_ = env.step(np.ones(14, dtype=np.float32) * 0.3)
+        env.render()
+        assert not np.array_equal(later["pixels"]["top"], kept), "the arms moved: the camera must see it"
+        np.testing.assert_array_equal(first["pixels"]["top"], kept)
+        np.testing.assert_array_equal(frame, kept_frame)
+    finally:
+        env.close()
 
 
 def test_stock_aloha_env_still_works_and_stock_quality_renders_its_images():

@@ -67,8 +67,12 @@ class CameraRig:
         return list(self._cameras)
 
     def render(self) -> dict[str, np.ndarray]:
-        """The current physics state seen from every camera: {name: (height, width, 3) uint8}."""
+        """The current physics state seen from every camera: {name: (height, width, 3) uint8}.
+
+        Each image is its own array: dm_control returns a view of the camera's render buffer, which the
+        next render overwrites, so an observation kept across steps would change under its holder.
+        """
         return {
-            name: camera.render(render_flag_overrides=None if self._flags is None else dict(self._flags))
+            name: camera.render(render_flag_overrides=None if self._flags is None else dict(self._flags)).copy()
             for name, camera in self._cameras.items()
         }
