@@ -63,7 +63,7 @@ def rendered(task, frames: dict[str, int], variants: int) -> dict[str, dict[tupl
             replay = aloha_scripted.scripted_episode(with_variant(task, variant), seed, mocap_env, joint_env).replay
             for name, frame in frames.items():
                 aloha_scripted.set_configuration(joint_env.physics, replay.qpos[frame])
-                images[name][seed, variant] = rig.render()["top"].copy()
+                images[name][seed, variant] = rig.render()["top"]
     return images
 
 
