@@ -7,7 +7,9 @@ lerobot-train, evaluate it with lerobot-eval, report. Every stage runs the real 
 
 With ``--cameras``, the demonstrations are recorded as LeRobot's hub ALOHA datasets are (AV1 video, no object
 poses; 240x320 here), the frozen backbone's features are cached once (``lerobot-chronos-cache-features``), Chronos
-trains on the cache and is evaluated on the env's rendered images.
+trains on the cache and is evaluated on the env's rendered images. From pixels the defaults are CAMERA_DEFAULTS:
+more demonstrations and steps than state only, each step made cheaper by taking the action head's losses at
+HEAD_LOSS_STEPS_FROM_PIXELS random valid steps per episode (``--policy.head_loss_steps``).
 
 Each stage's output (LeRobot's own log and progress lines) is shown as it runs and kept in its log.
 Outputs go to --output (default outputs/demo): data/, cache/ (with cameras), train/, eval/, the stage logs and
@@ -30,20 +32,28 @@ from lerobot_chronos.pipeline import (
 )
 from lerobot_chronos.presets import CPU_PRESET
 
+STATE_DEFAULTS = {"episodes": 20, "steps": 500, "eval_episodes": 10}
+CAMERA_DEFAULTS = {"episodes": 30, "steps": 2000, "eval_episodes": 20}
+HEAD_LOSS_STEPS_FROM_PIXELS = 50  # of the 400 steps of an episode: an optimizer step costs about 0.3x
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", default="transfer_cube", choices=["transfer_cube", "insertion"])
-    parser.add_argument("--episodes", type=int, default=20, help="demonstrations to record (seeds 0, 1, ...)")
+    parser.add_argument("--episodes", type=int,
+                        help="demonstrations to record (seeds 0, 1, ...; default 20, with --cameras 30)")
     parser.add_argument("--cameras", nargs="*", default=[], help="e.g. top (default: state only)")
-    parser.add_argument("--steps", type=int, default=500, help="lerobot-train steps")
+    parser.add_argument("--steps", type=int, help="lerobot-train steps (default 500, with --cameras 2000)")
     parser.add_argument("--batch-size", type=int, default=2, help="whole episodes per training step")
-    parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument("--eval-episodes", type=int, help="default 10, with --cameras 20")
     parser.add_argument("--eval-batch-size", type=int, default=5)
     parser.add_argument("--seed", type=int, default=1000, help="first evaluation seed")
     parser.add_argument("--output", type=Path, default=Path("outputs/demo"))
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --output")
     args = parser.parse_args()
+    for name, default in (CAMERA_DEFAULTS if args.cameras else STATE_DEFAULTS).items():
+        if getattr(args, name) is None:
+            setattr(args, name, default)
 
     if args.output.exists():
         if not args.overwrite:
@@ -55,6 +65,7 @@ def main() -> None:
     flags = dict(CPU_PRESET)
     if args.cameras:
         flags["pretrained_backbone_weights"] = "null"  # offline: no ImageNet download
+        flags["head_loss_steps"] = HEAD_LOSS_STEPS_FROM_PIXELS
 
     record = record_command(args.task, data, repo_id, args.episodes, args.cameras, hub_format=bool(args.cameras))
     seconds = {"record": run_stage("record", record, args.output / "record.log")}
@@ -82,6 +93,7 @@ def main() -> None:
         "demonstrations": args.episodes,
         "train_steps": args.steps,
         "batch_size_episodes": args.batch_size,
+        "policy_flags": flags,
         "eval_episodes": args.eval_episodes,
         "eval_seeds": [args.seed, last_seed],
         "success_rate_percent": rate,
