@@ -114,9 +114,11 @@ class ChoiceRecorder:
             episode.append(scene)
 
     def of_episode(self, row: int, last_step: int, success: bool) -> dict:
-        """The choice of batch row ``row``, whose episode ended at step ``last_step`` (its scenes up to just after
-        that step)."""
-        target, chosen = self.targets[row], CHOICES[self.task].chosen(self.scenes[row][: last_step + 2])
+        """The choice of batch row ``row``, whose episode ended at step ``last_step``, read from its scenes up to
+        just before that step. The scene after it is not the episode's: LeRobot's synchronous vector envs reset a
+        sub-env in the step that ends its episode (``AutoresetMode.SAME_STEP``), so it shows the next episode's
+        start; the one step before the end is as close to the end as the env lets the recorder read."""
+        target, chosen = self.targets[row], CHOICES[self.task].chosen(self.scenes[row][: last_step + 1])
         return {"must_choose": target, "chose": chosen, "choice": outcome(success, target, chosen)}
 
 

@@ -126,6 +126,37 @@ def test_choice_recorder_reads_each_sub_envs_scene_and_what_its_episode_remember
     assert memory_task(HiddenGoalMazeEnvConfig()) == "hidden_goal_maze"
 
 
+def test_a_choice_is_read_from_its_own_episode_not_from_the_scene_the_autoreset_starts():
+    """LeRobot's synchronous vector envs reset a sub-env in the step that ends its episode (SAME_STEP), so the scene
+    recorded after that step is the next episode's start. An episode whose block rests on the middle pad at its end
+    has made no choice, though the scene after its last step shows a block on a pad of origin."""
+    import gymnasium as gym
+    import numpy as np
+
+    from benchmarks.smoothness import ChoiceRecorder
+    from lerobot_chronos.sim.env_configs import GYM_ID, ChronosAlohaEnvConfig
+    from lerobot_chronos.sim.memory_tasks import PUT_BACK_PADS, nearest_pad
+
+    lerobot_env = next(iter(ChronosAlohaEnvConfig(task="put_back").create_envs(n_envs=1)["chronos_aloha"].values()))
+    assert lerobot_env.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    lerobot_env.close()
+    env = gym.vector.SyncVectorEnv([lambda: gym.make(GYM_ID, task="put_back", max_episode_steps=3)],
+                                   autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+    recorder = ChoiceRecorder("put_back", [3])
+    observation, _ = env.reset(seed=[3])
+    recorder(env)
+    for last_step in range(3):
+        observation, _, terminated, truncated, _ = env.step(observation["agent_pos"].astype(np.float32))
+        recorder(env)
+    env.close()
+    assert truncated[0] and not terminated[0]
+    after_end = recorder.scenes[0][last_step + 1]
+    assert nearest_pad(after_end[:2], PUT_BACK_PADS) != "middle"  # the next episode's block, on a pad of origin
+    for scene in recorder.scenes[0][1 : last_step + 1]:  # this episode's block moved to the middle pad and left there
+        scene[:2] = PUT_BACK_PADS["middle"][:2]
+    assert recorder.of_episode(0, last_step, False)["choice"] == "no choice made"
+
+
 def test_smoothness_blocks_merge_in_seed_order_with_their_choices():
     """benchmarks.smoothness's blocks: merged in seed order whatever order they finish, numbered again, the choice
     lines counted over all of them; blocks of two checkpoints or sharing a seed are refused; --workers/--block are
