@@ -22,6 +22,10 @@ evaluated from pixels on LeRobot's stock gym-aloha env (--env.type=aloha). Rows 
 memory tasks (put_back, put_back_long, swap; Chronos only) the same, but rendered at 240x320 (the size Chronos's
 encoder reads) and evaluated on this package's env with the top camera and no object poses.
 
+--fast-render (with --cameras, transfer_cube and insertion) records and evaluates those tasks as the memory tasks
+are: 240x320 at this package's fast rendering, evaluated on --env.type=chronos_aloha with the same camera, so that
+ACT and Chronos see the same images at the size Chronos's encoder reads (rows <policy>-top-fast).
+
 --head-loss-steps M trains Chronos with the action head's losses taken at M random valid steps per episode instead
 of every step (ChronosConfig.head_loss_steps; rows chronos-h<M>), the SSM still over the whole episode.
 
@@ -184,7 +188,7 @@ def run_name(args: argparse.Namespace) -> str:
     ``-k<K>`` for another IMLE K, ``-dt<D>`` for the
     SSM's smallest initial step size D, ``-h<M>`` for head losses at M steps per episode, ``-markovian``,
     ``-window<K>x<S>`` for the window of K frames at stride S, ``-<ablation>``, ``-<camera>`` from pixels,
-    ``-seed<S>`` for another training seed."""
+    ``-fast`` for the fast 240x320 rendering of a stock task, ``-seed<S>`` for another training seed."""
     return (args.policy + ("" if args.chunk_size is None else f"-c{args.chunk_size}")
             + ("" if args.imle_samples is None else f"-k{args.imle_samples}")
             + ("" if args.ssm_dt_min is None else f"-dt{args.ssm_dt_min:g}")
@@ -192,7 +196,8 @@ def run_name(args: argparse.Namespace) -> str:
             + ("-markovian" if args.markovian else "")
             + ("" if args.window_frames is None else f"-window{args.window_frames}x{args.window_stride}")
             + (f"-{args.ablation}" if args.ablation else "")
-            + "".join(f"-{c}" for c in args.cameras) + (f"-seed{args.seed}" if args.seed else ""))
+            + "".join(f"-{c}" for c in args.cameras) + ("-fast" if args.fast_render else "")
+            + (f"-seed{args.seed}" if args.seed else ""))
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -203,8 +208,9 @@ as it comes.
     only evaluates the curve's checkpoints saved so far, and returns None unless the run has finished."""
     task, policy, episodes, steps, work, cameras = args.task, args.policy, args.episodes, args.steps, args.work, args.cameras
     eval_episodes, eval_seed, resume, extend = args.eval_episodes, args.eval_seed, args.resume, args.extend
-    suffix = "".join(f"_{c}" for c in cameras)
-    stock = bool(cameras) and task in STOCK_ALOHA_TASKS  # evaluated on LeRobot's gym-aloha env, rendered as it does
+    suffix = "".join(f"_{c}" for c in cameras) + ("_fast" if args.fast_render else "")
+    # evaluated on LeRobot's gym-aloha env, rendered as it does
+    stock = bool(cameras) and task in STOCK_ALOHA_TASKS and not args.fast_render
     data, repo_id = work / f"data_{task}_{episodes}{suffix}", f"local/{task}_scripted{suffix}"
     name = run_name(args)
     train_dir, train_log = work / f"train_{task}_{name}", work / f"train_{task}_{name}_{steps}steps.log"
@@ -519,6 +525,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--cameras", nargs="+", choices=["top"], default=[],
                         help="from pixels on LeRobot's camera setting (transfer_cube and insertion: chronos and act; "
                              f"{', '.join(CAMERA_MEMORY_TASKS)}: chronos)")
+    parser.add_argument("--fast-render", action="store_true",
+                        help="with --cameras on transfer_cube or insertion: 240x320 fast rendering, evaluated on "
+                             "chronos_aloha (rows -top-fast)")
     parser.add_argument("--table", action="store_true", help="print the table of committed results and exit")
     parser.add_argument("--memory-table", action="store_true",
                         help="print the table of the memory tasks from the camera (history, success, choices) and exit")
@@ -569,6 +578,9 @@ def main(argv: list[str] | None = None) -> None:
                              or (args.task in CAMERA_MEMORY_TASKS and args.policy == "chronos")):
         parser.error(f"--cameras runs {sorted(STOCK_ALOHA_TASKS)} with --policy chronos or act, and "
                      f"{', '.join(CAMERA_MEMORY_TASKS)} with --policy chronos")
+    if args.fast_render and not (args.cameras and args.task in STOCK_ALOHA_TASKS):
+        parser.error(f"--fast-render renders {sorted(STOCK_ALOHA_TASKS)} from --cameras at 240x320 instead of "
+                     "gym-aloha's 480x640; the other tasks are always rendered so")
     if args.resume and args.extend:
         parser.error("--resume continues a run at its own --steps, --extend trains on past them: one or the other")
     if args.save_every is not None and not 0 < args.save_every <= args.steps:

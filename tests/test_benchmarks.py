@@ -309,6 +309,42 @@ def test_task_success_trains_a_memory_task_from_the_camera_on_its_feature_cache(
     assert row["policy"] == "chronos-window6x50-top" and "--env.environment_state=false" in row["observations"]
 
 
+@pytest.mark.parametrize("policy", ["act", "chronos"])
+def test_task_success_fast_render_gives_act_and_chronos_the_images_of_the_memory_tasks(policy, tmp_path, monkeypatch):
+    """--task transfer_cube --cameras top --fast-render: the hub-format recording at 240x320 fast rendering (not
+    gym-aloha's stock 480x640), ACT trained on its video, Chronos on its feature cache, both evaluated on
+    chronos_aloha with the top camera at 240x320 and no object poses; rows <policy>-top-fast."""
+    from benchmarks import task_success
+
+    work, stages = tmp_path / "work", []
+    monkeypatch.setattr(task_success, "RESULTS", tmp_path / "results")
+    monkeypatch.setattr(task_success, "run_stage", _recording_stages(stages))
+    monkeypatch.setattr(task_success, "success_rate", lambda out: 50.0)
+    task_success.main(["--task", "transfer_cube", "--policy", policy, "--cameras", "top", "--fast-render",
+                       "--steps", "10", "--work", str(work)])
+    commands = dict(stages)
+    assert list(commands) == (["record", "cache", "train", "eval"] if policy == "chronos" else ["record", "train", "eval"])
+    record = commands["record"]
+    assert record[record.index("--image-size") + 1 :][:2] == ["240", "320"] and "stock" not in record
+    data = work / ("cache_transfer_cube_50_top_fast" if policy == "chronos" else "data_transfer_cube_50_top_fast")
+    assert f"--dataset.root={data}" in commands["train"]
+    for flag in ["--env.type=chronos_aloha", "--env.task=transfer_cube", "--env.cameras=[top]",
+                 "--env.environment_state=false", "--env.observation_height=240", "--env.observation_width=320"]:
+        assert flag in commands["eval"]
+    row = json.loads((tmp_path / "results" / f"transfer_cube_{policy}-top-fast_10steps.json").read_text())
+    assert row["policy"] == f"{policy}-top-fast" and "fast rendering" in row["observations"]
+
+
+@pytest.mark.parametrize("argv", [["--task", "transfer_cube", "--policy", "act", "--fast-render"],
+                                  ["--task", "put_back", "--policy", "chronos", "--cameras", "top", "--fast-render"]])
+def test_task_success_fast_render_needs_a_stock_task_from_the_camera(argv, capsys):
+    from benchmarks import task_success
+
+    with pytest.raises(SystemExit) as done:
+        task_success.main(argv)
+    assert done.value.code == 2 and "--fast-render renders ['insertion', 'transfer_cube'] from --cameras" in capsys.readouterr().err
+
+
 def test_task_success_trains_the_maze_from_the_camera_without_the_shown_goal(tmp_path, monkeypatch):
     """--task hidden_goal_maze --cameras top: the maze recorder in the hub format (240x240 video, no goal), the
     feature cache, lerobot-eval on hidden_goal_maze with the camera and no environment state."""
