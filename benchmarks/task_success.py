@@ -310,9 +310,11 @@ as it comes.
     }
 
     def evaluate(step: int) -> dict:
-        """lerobot-eval on the checkpoint of ``step`` (the folder of an interrupted earlier eval is redone)."""
+        """lerobot-eval on the checkpoint of ``step``. The folder of an interrupted earlier eval is redone, but for the
+        blocks it finished on these weights when evaluating in blocks (``parallel_eval.run_block`` reuses them; the
+        row's eval seconds are then this run's, each block's own are in its result)."""
         out = eval_dir if step == steps else work / f"eval_{task}_{name}_{step}of{steps}steps"
-        if out.exists():
+        if out.exists() and args.eval_workers == 1:
             shutil.rmtree(out)
         command = eval_command(saved_checkpoints(train_dir)[step] / "pretrained_model", task,
                                [] if stock else list(cameras), out, eval_episodes, 10, eval_seed, stock_env=stock,

@@ -445,6 +445,34 @@ def test_evaluate_saved_evaluates_only_the_curve_points_missing_and_writes_no_ro
     assert len(stages) == 2  # refused before recording any data
 
 
+def test_an_interrupted_evaluation_in_blocks_keeps_its_finished_blocks_and_one_process_starts_afresh(tmp_path,
+                                                                                                       monkeypatch):
+    """A 10-step ACT curve run whose step-6 evaluation was interrupted after one block: evaluated again in blocks
+    (--eval-workers 2), the block it finished stays for parallel_eval.run_block to reuse; on one process
+    (no blocks) the interrupted folder is cleared first."""
+    from benchmarks import task_success
+
+    work, results = tmp_path / "work", tmp_path / "results"
+    (work / "data_transfer_cube_50" / "meta").mkdir(parents=True)
+    (work / "data_transfer_cube_50" / "meta" / "info.json").write_text("{}")
+    _checkpoint(work / "train_transfer_cube_act", 6, 190.0)
+    (work / "train_transfer_cube_act_segments.json").write_text(json.dumps([100.0]))
+    results.mkdir()
+    finished_block = work / "eval_transfer_cube_act_6of10steps" / "blocks" / "1000-1009" / "block.json"
+    monkeypatch.setattr(task_success, "RESULTS", results)
+    monkeypatch.setattr(task_success, "success_rate", lambda out: 40.0)
+    kept = []
+    monkeypatch.setattr(task_success, "run_stage", lambda stage, command, log: kept.append(finished_block.exists()) or 5.0)
+    argv = ["--task", "transfer_cube", "--policy", "act", "--steps", "10", "--save-every", "2", "--curve",
+            "--evaluate-saved", "--work", str(work)]
+    for workers, expected in [("2", True), ("1", False)]:
+        (results / "curve_transfer_cube_act_10steps.json").unlink(missing_ok=True)
+        finished_block.parent.mkdir(parents=True, exist_ok=True)
+        finished_block.write_text("{}")
+        task_success.main([*argv, "--eval-workers", workers])
+        assert kept[-1] is expected
+
+
 def test_a_finished_curve_run_resumed_without_curve_takes_its_final_point_as_the_row(tmp_path, monkeypatch):
     """A 10-step ACT curve run stopped after its first point (the latest checkpoint, step 10): --resume without
     --curve trains nothing, evaluates nothing, and writes the row with that point's success and seconds."""
