@@ -33,6 +33,9 @@ HEADLINE = [
     ("camera", "transfer_cube", "Chronos", ["transfer_cube_chronos-top_2000steps"]),
     ("camera", "transfer_cube", "ACT (equal compute)", ["transfer_cube_act-top_400steps"]),
     ("camera", "insertion", "Chronos", ["insertion_chronos-top_2000steps"]),
+    ("camera", "put_back_long", "Chronos", ["put_back_long_chronos-k1-h100-top_4000steps"]),
+    ("camera", "put_back_long", "Chronos (6-frame window)", ["put_back_long_chronos-k1-h100-window6x50-top_4000steps"]),
+    ("camera", "put_back_long", "Chronos without history", ["put_back_long_chronos-k1-h100-markovian-top_4000steps"]),
 ]
 COLOURS = {"Chronos": "tab:blue", "ACT": "tab:orange", "Diffusion": "tab:green"}
 
@@ -58,7 +61,7 @@ def plot(out: Path, results: Path = RESULTS) -> None:
             rate = 100 * b["successes"] / b["episodes"]
             low, high = wilson_interval(b["successes"], b["episodes"])
             colour = COLOURS[name.split()[0]]
-            axis.barh(y, rate, color=colour, alpha=0.45 if "without" in name or "equal" in name else 0.9,
+            axis.barh(y, rate, color=colour, alpha=0.45 if any(w in name for w in ("without", "equal", "window")) else 0.9,
                       xerr=[[rate - 100 * low], [100 * high - rate]], capsize=3)
             steps = "/".join(map(str, b["steps"]))
             axis.text(101, y, f"{rate:.0f}%  ({b['successes']}/{b['episodes']}, {steps} steps)", va="center", fontsize=7)

@@ -699,3 +699,13 @@ def test_a_camera_envs_observation_batched_for_one_episode_is_what_lerobot_prepr
     assert batch["observation.images.top"].shape == (1, 3, 48, 64) and batch["observation.state"].shape == (1, 14)
     assert batch["observation.images.top"][0].permute(1, 2, 0).mul(255).round().byte().numpy().tolist() == \
         observation["pixels"]["top"].tolist()
+
+
+def test_every_bar_of_the_results_figure_is_a_committed_result_file_with_a_known_colour():
+    """README's figure draws only committed rows: a bar naming a missing file, or a policy without a colour, fails
+    here rather than when the figure is next drawn."""
+    from benchmarks import results_figure
+
+    stems = [stem for *_, bar_stems in results_figure.HEADLINE for stem in bar_stems]
+    assert [s for s in stems if not (results_figure.RESULTS / f"{s}.json").exists()] == []
+    assert {name.split()[0] for _, _, name, _ in results_figure.HEADLINE} <= set(results_figure.COLOURS)
