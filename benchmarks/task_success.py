@@ -314,7 +314,8 @@ as it comes.
         blocks it finished on these weights when evaluating in blocks (``parallel_eval.run_block`` reuses them; the
         row's eval seconds are then this run's, each block's own are in its result)."""
         out = eval_dir if step == steps else work / f"eval_{task}_{name}_{step}of{steps}steps"
-        if out.exists() and args.eval_workers == 1:
+        in_blocks = args.eval_workers > 1  # blocks of 10 seeds, W at a time
+        if out.exists() and not in_blocks:
             shutil.rmtree(out)
         command = eval_command(saved_checkpoints(train_dir)[step] / "pretrained_model", task,
                                [] if stock else list(cameras), out, eval_episodes, 10, eval_seed, stock_env=stock,
@@ -322,9 +323,9 @@ as it comes.
         if args.eval_bridge_steps is not None:
             command.append(f"--policy.bridge_steps={args.eval_bridge_steps}")
         if args.smoothness:  # lerobot-eval's rollouts with the same seeds, the executed actions kept
-            blocks = [f"--workers={args.eval_workers}", "--block=10"] if args.eval_workers > 1 else []
+            blocks = [f"--workers={args.eval_workers}", "--block=10"] if in_blocks else []
             command = [sys.executable, "-m", "benchmarks.smoothness", *blocks, *command[1:]]
-        elif args.eval_workers > 1:  # blocks of 10 seeds, one lerobot-eval each, on W processes (parallel_eval.py)
+        elif in_blocks:  # blocks of 10 seeds, one lerobot-eval each, on W processes (parallel_eval.py)
             command = [str(BIN / "lerobot-chronos-eval-parallel"), f"--workers={args.eval_workers}", "--block=10", "--",
                        *command[1:]]
         seconds = run_stage("eval", command, out.with_suffix(".log"))
