@@ -168,6 +168,11 @@ class TrainingClock:
         self.path = path
         self.starts: list[float] = json.loads(path.read_text()) if path.exists() else []
 
+    def start_run(self) -> None:
+        """A new run: the starts of any earlier run of the same name (its folder since removed) are dropped."""
+        self.starts = []
+        self.start_segment()
+
     def start_segment(self) -> None:
         self.starts.append(time.time())
         self.path.write_text(json.dumps(self.starts) + "\n")
@@ -277,7 +282,7 @@ as it comes.
         for d in [train_dir, eval_dir]:
             if d.exists():
                 raise SystemExit(f"{d} exists from an earlier run; remove it to run this pair again, or --resume it.")
-        clock.start_segment()
+        clock.start_run()
         run_stage("train", train_command(policy, flags, repo_id, data, train_dir, steps, batch_size, seed=args.seed,
                                          save_freq=args.save_every), train_log)
     train_seconds = clock.seconds(saved_checkpoints(train_dir))

@@ -407,6 +407,8 @@ def test_training_clock_counts_each_segment_up_to_its_last_checkpoint(tmp_path):
     assert clock.seconds(checkpoints) == {2: 30.0, 4: 60.0, 6: 100.0}
     clock.start_segment()
     assert TrainingClock(tmp_path / "segments.json").starts == clock.starts  # kept across invocations
+    clock.start_run()  # the folder removed and the pair run again: the old starts do not count
+    assert len(TrainingClock(tmp_path / "segments.json").starts) == 1
 
 
 def test_evaluate_saved_evaluates_only_the_curve_points_missing_and_writes_no_row(tmp_path, monkeypatch, capsys):
