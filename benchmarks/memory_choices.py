@@ -2,7 +2,7 @@
 failure (wrong choice) from an execution failure (right choice, task not completed) in the success rate.
 
 - put_back: the pad the block ends nearest, against the pad it came from (no choice if the block never
-  reached the middle pad, or ends there);
+  reached the middle pad, or ends there), and how far from that pad's centre it ends;
 - swap: at every aliased scene (red on the buffer, blue on a pad, the other pad empty) the block the policy
   moves next tells which pad it takes red to have started on (blue moves next right after red's first move,
   red right after blue's), against the pad red did start on;
@@ -41,7 +41,7 @@ from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 from benchmarks.rollouts import TASKS, policy_cameras, run_episode
 from lerobot_chronos.sim.hidden_goal_maze.env import GOAL_NAMES
 from lerobot_chronos.sim.dataset_writer import SIDECAR
-from lerobot_chronos.sim.memory_tasks import PUT_BACK_PADS, SWAP_PADS, nearest_pad, stands_on
+from lerobot_chronos.sim.memory_tasks import ON_PAD_RADIUS, PUT_BACK_PADS, SWAP_PADS, nearest_pad, stands_on
 
 MOVED = 0.02  # a block this far (metres) from where it was has been picked up
 
@@ -51,6 +51,12 @@ def put_back_chosen(scenes: list[np.ndarray]) -> list[str]:
     remember yet) or ends nearest it."""
     pads = [nearest_pad(poses[:2], PUT_BACK_PADS) for poses in scenes]
     return [pads[-1]] if "middle" in pads and pads[-1] != "middle" else []
+
+
+def put_back_miss(scenes: list[np.ndarray], pad: str) -> float:
+    """How far (metres) the block's centre ends from the centre of ``pad``: a right choice whose placement did not
+    complete ends beyond ``ON_PAD_RADIUS`` (or tilted, or still held)."""
+    return float(np.linalg.norm(scenes[-1][:2] - PUT_BACK_PADS[pad]))
 
 
 def resting_pad(pose: np.ndarray) -> str | None:
@@ -91,6 +97,7 @@ class ChoiceReader(NamedTuple):
     chosen: Callable[[list], list[str]]  # one episode's scenes (after the reset and after every step) -> its choices
 
 
+PUT_BACK_TASKS = ("put_back", "put_back_long")
 CHOICES = {
     "put_back": ChoiceReader("object_poses", put_back_chosen),
     "put_back_long": ChoiceReader("object_poses", put_back_chosen),
@@ -161,7 +168,9 @@ def main(argv: list[str] | None = None) -> None:
         scenes.append(scene())  # the scene the episode ended in
         target, chosen = task.remembered(env, seed), reader.chosen(scenes)
         outcomes[outcome(success, target, chosen)] += 1
-        print(f"seed {seed}: must choose {target}, chose {', '.join(chosen) or 'nothing'}, success {success}")
+        placed = (f", ended {100 * put_back_miss(scenes, chosen[0]):.1f} cm from its centre (on it within "
+                  f"{100 * ON_PAD_RADIUS:g})" if args.task in PUT_BACK_TASKS and chosen else "")
+        print(f"seed {seed}: must choose {target}, chose {', '.join(chosen) or 'nothing'}, success {success}{placed}")
     print(dict(outcomes) if args.handover is None else f"handed over at step {args.handover}: {dict(outcomes)}")
 
 

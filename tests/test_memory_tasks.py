@@ -487,17 +487,20 @@ def test_maze_recorder_cli_and_its_deprecated_name(tmp_path, capsys):
 def test_choices_read_from_the_experts_episodes_are_what_they_remember(put_back_episodes, swap_episodes):
     """benchmarks.memory_choices on the expert's own scenes: each episode chooses what its start scene says it must
     remember; one that puts the block back elsewhere chose wrong; one stopped before the middle pad chose nothing."""
-    from benchmarks.memory_choices import outcome, put_back_chosen, swap_chosen
+    from benchmarks.memory_choices import outcome, put_back_chosen, put_back_miss, swap_chosen
 
     for episode in put_back_episodes:
         scenes = list(episode.replay.env_states)
         target = memory_tasks.put_back_origin(scenes[0])
         assert put_back_chosen(scenes) == [target] and outcome(True, target, [target]) == "success"
         assert put_back_chosen(scenes[:20]) == []  # the block has not reached the middle pad yet
+        # put back where it started, up to OFFSET_RANGE from the pad's centre in x and y
+        assert put_back_miss(scenes, target) < np.sqrt(2) * memory_tasks.OFFSET_RANGE + 0.002
     first, other = put_back_episodes[0].replay.env_states, put_back_episodes[1].replay.env_states
     elsewhere = [*first[: len(first) // 2], *other[-10:]]  # from origin 0 to the middle, ending on origin 1
     target = memory_tasks.put_back_origin(first[0])
     assert put_back_chosen(elsewhere) == [memory_tasks.put_back_origin(other[0])] != [target]
+    assert put_back_miss(elsewhere, target) > 0.1  # origin pads lie 13 cm apart or more
     assert outcome(False, target, put_back_chosen(elsewhere)) == "wrong choice"
     assert outcome(False, target, [target]) == "right choice, not completed"
     assert outcome(False, target, []) == "no choice made"
