@@ -168,8 +168,10 @@ def main(argv: list[str] | None = None) -> None:
         scenes.append(scene())  # the scene the episode ended in
         target, chosen = task.remembered(env, seed), reader.chosen(scenes)
         outcomes[outcome(success, target, chosen)] += 1
-        placed = (f", ended {100 * put_back_miss(scenes, chosen[0]):.1f} cm from its centre (on it within "
-                  f"{100 * ON_PAD_RADIUS:g})" if args.task in PUT_BACK_TASKS and chosen else "")
+        placed = ""
+        if args.task in PUT_BACK_TASKS and chosen:
+            placed = (f", ended at (x, y) = {np.round(scenes[-1][:2], 3).tolist()}, {100 * put_back_miss(scenes, chosen[0]):.1f}"
+                      f" cm from its centre (on it within {100 * ON_PAD_RADIUS:g})")
         print(f"seed {seed}: must choose {target}, chose {', '.join(chosen) or 'nothing'}, success {success}{placed}")
     print(dict(outcomes) if args.handover is None else f"handed over at step {args.handover}: {dict(outcomes)}")
 
