@@ -170,8 +170,8 @@ def main(argv: list[str] | None = None) -> None:
         outcomes[outcome(success, target, chosen)] += 1
         placed = ""
         if args.task in PUT_BACK_TASKS and chosen:
-            placed = (f", ended at (x, y) = {np.round(scenes[-1][:2], 3).tolist()}, {100 * put_back_miss(scenes, chosen[0]):.1f}"
-                      f" cm from its centre (on it within {100 * ON_PAD_RADIUS:g})")
+            end, miss = np.round(scenes[-1][:2], 3).tolist(), 100 * put_back_miss(scenes, chosen[0])
+            placed = f", ended at (x, y) = {end}, {miss:.1f} cm from its centre (on it within {100 * ON_PAD_RADIUS:g})"
         print(f"seed {seed}: must choose {target}, chose {', '.join(chosen) or 'nothing'}, success {success}{placed}")
     print(dict(outcomes) if args.handover is None else f"handed over at step {args.handover}: {dict(outcomes)}")
 
