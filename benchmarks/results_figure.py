@@ -34,6 +34,8 @@ HEADLINE = [
     ("camera", "transfer_cube", "ACT (equal compute)", ["transfer_cube_act-top_400steps"]),
     ("camera", "insertion", "Chronos", ["insertion_chronos-top_2000steps"]),
     ("camera", "put_back", "Chronos", ["put_back_chronos-k1-h100-top_4000steps"]),
+    ("camera", "put_back", "Chronos (6-frame window)", ["put_back_chronos-k1-h100-window6x50-top_4000steps"]),
+    ("camera", "put_back", "Chronos without history", ["put_back_chronos-k1-h100-markovian-top_4000steps"]),
     ("camera", "put_back_long", "Chronos", ["put_back_long_chronos-k1-h100-top_4000steps"]),
     ("camera", "put_back_long", "Chronos (6-frame window)", ["put_back_long_chronos-k1-h100-window6x50-top_4000steps"]),
     ("camera", "put_back_long", "Chronos without history", ["put_back_long_chronos-k1-h100-markovian-top_4000steps"]),
