@@ -97,7 +97,6 @@ class ChoiceReader(NamedTuple):
     chosen: Callable[[list], list[str]]  # one episode's scenes (after the reset and after every step) -> its choices
 
 
-PUT_BACK_TASKS = ("put_back", "put_back_long")
 CHOICES = {
     "put_back": ChoiceReader("object_poses", put_back_chosen),
     "put_back_long": ChoiceReader("object_poses", put_back_chosen),
@@ -169,7 +168,7 @@ def main(argv: list[str] | None = None) -> None:
         target, chosen = task.remembered(env, seed), reader.chosen(scenes)
         outcomes[outcome(success, target, chosen)] += 1
         placed = ""
-        if args.task in PUT_BACK_TASKS and chosen:
+        if reader.chosen is put_back_chosen and chosen:
             end, miss = np.round(scenes[-1][:2], 3).tolist(), 100 * put_back_miss(scenes, chosen[0])
             placed = f", ended at (x, y) = {end}, {miss:.1f} cm from its centre (on it within {100 * ON_PAD_RADIUS:g})"
         print(f"seed {seed}: must choose {target}, chose {', '.join(chosen) or 'nothing'}, success {success}{placed}")
