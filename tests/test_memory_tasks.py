@@ -193,6 +193,23 @@ def test_swap_is_memory_dependent_and_the_expert_succeeds(swap_episodes):
     assert gap.max() > ACTION_GAP
 
 
+def test_swap_shows_its_cue_inside_a_window_of_past_frames(swap_episodes):
+    """eq. window_policy on swap: going back from the aliased moments (layout A after its first move, B after its
+    second), the two histories' observations agree to put-back's sensor resolution for 91 steps only, fewer than
+    LeRobot's MEM window (6 frames 50 steps apart) spans: the window sees the last move, as in put_back."""
+    a, b = swap_episodes
+    sensors = PUT_BACK.sensor_resolution
+    tolerance = np.r_[np.full(14, sensors.state), np.tile(np.r_[np.full(3, 2 * sensors.position),
+                                                                 np.full(4, sensors.orientation)], 2)]
+    obs_a, obs_b = (np.concatenate([e.replay.states, e.replay.env_states], axis=1) for e in (a, b))
+    frame_a, frame_b = home_frames("swap")[:2]
+    agree = 0
+    while (np.abs(obs_a[frame_a - agree] - obs_b[frame_b - agree]) <= tolerance + 1e-9).all():
+        agree += 1
+    assert agree == 91  # the number quoted in README's camera memory table
+    assert agree < (MEM_WINDOW_FRAMES - 1) * ChronosConfig().history_window_stride
+
+
 @pytest.fixture(scope="module")
 def sampled_episodes():
     """Seed 1 of each task, its scene drawn by the task's own sampler (as the recorder and the env do)."""
