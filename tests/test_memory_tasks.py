@@ -101,10 +101,11 @@ def test_scenes_match_the_pad_constants():
             assert [physics.model.id2name(physics.model.jnt_bodyid[j], "body") for j in free_joints] == blocks
 
 
-def _sensor_tolerance(task) -> np.ndarray:
-    """Put-back observations (joints, block pose) equal to the sensors' resolution; the block's place to 2 mm."""
+def _sensor_tolerance(task, blocks: int = 1) -> np.ndarray:
+    """Put-back observations (joints, each block's pose) equal to the sensors' resolution; a block's place to 2 mm."""
     sensors = task.sensor_resolution
-    return np.r_[np.full(14, sensors.state), np.full(3, 2 * sensors.position), np.full(4, sensors.orientation)]
+    block = np.r_[np.full(3, 2 * sensors.position), np.full(4, sensors.orientation)]
+    return np.r_[np.full(14, sensors.state), np.tile(block, blocks)]
 
 
 def test_put_back_is_memory_dependent_and_the_expert_succeeds(put_back_episodes):
@@ -198,9 +199,7 @@ def test_swap_shows_its_cue_inside_a_window_of_past_frames(swap_episodes):
     second), the two histories' observations agree to put-back's sensor resolution for 91 steps only, fewer than
     LeRobot's MEM window (6 frames 50 steps apart) spans: the window sees the last move, as in put_back."""
     a, b = swap_episodes
-    sensors = PUT_BACK.sensor_resolution
-    tolerance = np.r_[np.full(14, sensors.state), np.tile(np.r_[np.full(3, 2 * sensors.position),
-                                                                 np.full(4, sensors.orientation)], 2)]
+    tolerance = _sensor_tolerance(PUT_BACK, blocks=2)
     obs_a, obs_b = (np.concatenate([e.replay.states, e.replay.env_states], axis=1) for e in (a, b))
     frame_a, frame_b = home_frames("swap")[:2]
     agree = 0
