@@ -16,8 +16,8 @@ real motion, which the policy can then learn to read.
     .venv/bin/python -m benchmarks.feature_codec_gap --task put_back_long --demonstrations DATASET_ROOT \\
         --cache CACHE_ROOT --seeds 0 1 --out benchmarks/results/feature_codec_gap_put_back_long.json
 
-DATASET_ROOT is a hub-format recording (``lerobot-chronos-record --cameras top --video --no-environment-state``),
-CACHE_ROOT its feature cache (``lerobot-chronos-cache-features``), the seeds the recording's own.
+DATASET_ROOT is a hub-format recording (``lerobot-chronos-record --cameras top --video --no-environment-state``;
+for the maze ``lerobot-chronos-record-hidden-goal-maze`` with the same flags), CACHE_ROOT its feature cache (``lerobot-chronos-cache-features``), the seeds the recording's own.
 """
 
 import argparse
@@ -111,7 +111,7 @@ def render_report(results: dict) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--task", choices=[t for t in TASKS if t != "hidden_goal_maze"])
+    parser.add_argument("--task", choices=sorted(TASKS))
     parser.add_argument("--demonstrations", type=Path, help="the hub-format recording")
     parser.add_argument("--cache", type=Path, help="the recording's feature cache")
     parser.add_argument("--seeds", type=int, nargs=2, default=[0, 1], help="first and last seed (the recording's)")
@@ -139,7 +139,7 @@ def main(argv: list[str] | None = None) -> None:
     seeds = range(args.seeds[0], args.seeds[1] + 1)
     name = camera.removeprefix(f"{OBS_IMAGES}.")
     env = TASKS[args.task].make_env([name])
-    actions = demonstration_actions(args.demonstrations, args.task, seeds, env.unwrapped.aloha_task.episode_length)
+    actions = demonstration_actions(args.demonstrations, args.task, seeds, env.spec.max_episode_steps)
     recorded = json.loads((args.demonstrations / SIDECAR).read_text())["seeds"]
     dataset = LeRobotDataset(f"local/{args.task}", root=args.demonstrations)
     renders, decodeds, pixel_gaps = [], [], []

@@ -38,6 +38,9 @@ network, data and budget with the SSM reset at every step, a Markovian baseline 
 history_window_stride, eq. window_policy; rows chronos-window<K>x<S>): the SSM from the zero state over K frames S
 steps apart at every step (S = 50 by default; K = 6 is LeRobot's pi05 MEM setting, six frames one second apart).
 
+--backbone-image-size H W, with --cameras, builds Chronos's feature cache and trains and deploys the policy with the
+frozen backbone at that input size (ChronosConfig.backbone_image_size; its own cache, rows ...-img<H>x<W>).
+
 --ablation KEY trains one row of the paper's action-head ablation (lerobot_chronos.presets.ALOHA_ABLATIONS, e.g.
 regression, diffusion, no_bridge; rows chronos-<KEY>); --seed S another training seed (rows ...-seed<S>);
 --smoothness evaluates with benchmarks.smoothness (lerobot-eval's own rollouts and episode seeds, the executed
@@ -193,7 +196,8 @@ def run_name(args: argparse.Namespace) -> str:
     ``-k<K>`` for another IMLE K, ``-dt<D>`` for the
     SSM's smallest initial step size D, ``-h<M>`` for head losses at M steps per episode, ``-markovian``,
     ``-window<K>x<S>`` for the window of K frames at stride S, ``-<ablation>``, ``-<camera>`` from pixels,
-    ``-fast`` for the fast 240x320 rendering of a stock task, ``-seed<S>`` for another training seed."""
+    ``-img<H>x<W>`` for another backbone input size, ``-fast`` for the fast 240x320 rendering of a stock task,
+    ``-seed<S>`` for another training seed."""
     return (args.policy + ("" if args.chunk_size is None else f"-c{args.chunk_size}")
             + ("" if args.imle_samples is None else f"-k{args.imle_samples}")
             + ("" if args.ssm_dt_min is None else f"-dt{args.ssm_dt_min:g}")
@@ -201,7 +205,9 @@ def run_name(args: argparse.Namespace) -> str:
             + ("-markovian" if args.markovian else "")
             + ("" if args.window_frames is None else f"-window{args.window_frames}x{args.window_stride}")
             + (f"-{args.ablation}" if args.ablation else "")
-            + "".join(f"-{c}" for c in args.cameras) + ("-fast" if args.fast_render else "")
+            + "".join(f"-{c}" for c in args.cameras)
+            + ("" if args.backbone_image_size is None else "-img{}x{}".format(*args.backbone_image_size))
+            + ("-fast" if args.fast_render else "")
             + (f"-seed{args.seed}" if args.seed else ""))
 
 
@@ -231,9 +237,14 @@ as it comes.
     if cameras:  # random backbones for both (Chronos freezes its, ACT trains its): nothing pretrained can be downloaded here
         flags = {**flags, "pretrained_backbone_weights": "null"}
     if cameras and policy == "chronos":  # Chronos trains on the frozen-feature cache of the recording
-        cache = work / f"cache_{task}_{episodes}{suffix}"
+        size = args.backbone_image_size
+        size_suffix = "" if size is None else "_{}x{}".format(*size)
+        cache = work / f"cache_{task}_{episodes}{suffix}{size_suffix}"
         if not (cache / "meta" / "info.json").exists():
-            cache_seconds = run_stage("cache", cache_command(repo_id, data, cache), work / f"cache_{task}{suffix}.log")
+            cache_seconds = run_stage("cache", cache_command(repo_id, data, cache, size),
+                                      work / f"cache_{task}{suffix}{size_suffix}.log")
+        if size is not None:
+            flags = {**flags, "backbone_image_size": "[{},{}]".format(*size)}
         data, repo_id = cache, f"{repo_id}_image_features"
     if policy == "chronos":  # the episode window matches the task's episode length
         flags = {**flags, "max_episode_length": episode_length(task)}
@@ -533,6 +544,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--cameras", nargs="+", choices=["top"], default=[],
                         help="from pixels on LeRobot's camera setting (transfer_cube and insertion: chronos and act; "
                              f"{', '.join(CAMERA_MEMORY_TASKS)}: chronos)")
+    parser.add_argument("--backbone-image-size", type=int, nargs=2, metavar=("H", "W"),
+                        help="Chronos with --cameras: the frozen backbone's input size, of the cache and the policy "
+                             "(ChronosConfig.backbone_image_size; rows -img<H>x<W>)")
     parser.add_argument("--fast-render", action="store_true",
                         help="with --cameras on transfer_cube or insertion: 240x320 fast rendering, evaluated on "
                              "chronos_aloha (rows -top-fast)")
@@ -586,6 +600,12 @@ def main(argv: list[str] | None = None) -> None:
                              or (args.task in CAMERA_MEMORY_TASKS and args.policy == "chronos")):
         parser.error(f"--cameras runs {sorted(STOCK_ALOHA_TASKS)} with --policy chronos or act, and "
                      f"{', '.join(CAMERA_MEMORY_TASKS)} with --policy chronos")
+    if args.backbone_image_size is not None:
+        if not (args.cameras and args.policy == "chronos"):
+            parser.error("--backbone-image-size is the input size of Chronos's frozen backbone: with --policy chronos "
+                         "and --cameras")
+        if min(args.backbone_image_size) < 1:
+            parser.error(f"--backbone-image-size is a positive (h, w), got {args.backbone_image_size}")
     if args.fast_render and not (args.cameras and args.task in STOCK_ALOHA_TASKS):
         parser.error(f"--fast-render renders {sorted(STOCK_ALOHA_TASKS)} from --cameras at 240x320 instead of "
                      "gym-aloha's 480x640; the other tasks are always rendered so")

@@ -367,6 +367,32 @@ def test_task_success_trains_the_maze_from_the_camera_without_the_shown_goal(tmp
     assert "240x240 AV1 video" in row["observations"] and "--env.type=hidden_goal_maze" in row["observations"]
 
 
+def test_task_success_builds_the_cache_and_trains_at_another_backbone_input_size(tmp_path, monkeypatch, capsys):
+    """--backbone-image-size H W: the cache at that size in its own folder, the policy trained with it (so the deployed
+    encoder resizes the camera as the cache did), the row named -img<H>x<W>; refused without the camera or for ACT."""
+    from benchmarks import task_success
+
+    stages = []
+    monkeypatch.setattr(task_success, "RESULTS", tmp_path / "results")
+    monkeypatch.setattr(task_success, "run_stage", _recording_stages(stages))
+    monkeypatch.setattr(task_success, "success_rate", lambda out: 50.0)
+    task_success.main(["--task", "hidden_goal_maze", "--policy", "chronos", "--cameras", "top", "--steps", "10",
+                       "--backbone-image-size", "120", "120", "--work", str(tmp_path / "work")])
+    commands = dict(stages)
+    cache = commands["cache"]
+    assert cache[cache.index("--image-size") + 1 :][:2] == ["120", "120"]
+    assert cache[cache.index("--output-root") + 1] == str(tmp_path / "work" / "cache_hidden_goal_maze_50_top_120x120")
+    assert "--policy.backbone_image_size=[120,120]" in commands["train"]
+    assert (tmp_path / "results" / "hidden_goal_maze_chronos-top-img120x120_10steps.json").exists()
+    for argv in (["--policy", "chronos"], ["--policy", "act", "--cameras", "top"]):
+        with pytest.raises(SystemExit) as done:
+            task_success.main(["--task", "insertion", *argv, "--backbone-image-size", "120", "160"])
+        assert done.value.code == 2 and "--backbone-image-size is the input size" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as done:
+        task_success.main(["--task", "swap", "--policy", "chronos", "--cameras", "top", "--backbone-image-size", "0", "1"])
+    assert done.value.code == 2 and "--backbone-image-size is a positive (h, w)" in capsys.readouterr().err
+
+
 def _recording_stages(stages: list):
     """A stand-in for task_success.run_stage that appends (stage, command) to ``stages`` and leaves what each
     stage would: a dataset's info.json for record and cache, a checkpoint at step 10 for train."""

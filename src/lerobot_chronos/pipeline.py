@@ -83,12 +83,14 @@ def record_command(
     return cmd
 
 
-def cache_command(repo_id: str, root: Path, out: Path) -> list[str]:
+def cache_command(repo_id: str, root: Path, out: Path, image_size: tuple[int, int] | None = None) -> list[str]:
     """``lerobot-chronos-cache-features``: the frozen backbone's features of every frame, written as a derived copy of
     the dataset at ``out``; a random initialisation (nothing pretrained can be downloaded here), the policy's default
-    backbone and input size. The policy is trained with ``pretrained_backbone_weights=null`` to match."""
+    backbone, and its default input size or ``image_size`` (h, w). The policy is trained with
+    ``pretrained_backbone_weights=null`` (and that ``backbone_image_size``) to match."""
+    size = [] if image_size is None else ["--image-size", *map(str, image_size)]
     return [str(BIN / "lerobot-chronos-cache-features"), "--repo-id", repo_id, "--root", str(root),
-            "--pretrained-backbone-weights", "null", "--output-root", str(out)]
+            "--pretrained-backbone-weights", "null", *size, "--output-root", str(out)]
 
 
 def train_command(policy_type: str, policy_flags: dict, repo_id: str, root: Path, out: Path, steps: int,
