@@ -44,6 +44,9 @@ def main() -> None:
                         help="demonstrations to record (seeds 0, 1, ...; default 20, with --cameras 30)")
     parser.add_argument("--cameras", nargs="*", default=[], help="e.g. top (default: state only)")
     parser.add_argument("--steps", type=int, help="lerobot-train steps (default 500, with --cameras 2000)")
+    parser.add_argument("--backbone-image-size", type=int, nargs=2, metavar=("H", "W"),
+                        help="with --cameras: the frozen backbone's input size, of the cache and the policy "
+                             "(default: ChronosConfig.backbone_image_size)")
     parser.add_argument("--batch-size", type=int, default=2, help="whole episodes per training step")
     parser.add_argument("--eval-episodes", type=int, help="default 10, with --cameras 20")
     parser.add_argument("--eval-batch-size", type=int, default=5)
@@ -51,6 +54,8 @@ def main() -> None:
     parser.add_argument("--output", type=Path, default=Path("outputs/demo"))
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --output")
     args = parser.parse_args()
+    if args.backbone_image_size is not None and (not args.cameras or min(args.backbone_image_size) < 1):
+        parser.error("--backbone-image-size is a positive (h, w), with --cameras")
     for name, default in (CAMERA_DEFAULTS if args.cameras else STATE_DEFAULTS).items():
         if getattr(args, name) is None:
             setattr(args, name, default)
@@ -66,12 +71,14 @@ def main() -> None:
     if args.cameras:
         flags["pretrained_backbone_weights"] = "null"  # offline: no ImageNet download
         flags["head_loss_steps"] = HEAD_LOSS_STEPS_FROM_PIXELS
+        if args.backbone_image_size is not None:
+            flags["backbone_image_size"] = "[{},{}]".format(*args.backbone_image_size)
 
     record = record_command(args.task, data, repo_id, args.episodes, args.cameras, hub_format=bool(args.cameras))
     seconds = {"record": run_stage("record", record, args.output / "record.log")}
     if args.cameras:  # train on the frozen-feature cache, a derived copy of the recording
         cache = args.output / "cache"
-        seconds["cache"] = run_stage("cache", cache_command(repo_id, data, cache), args.output / "cache.log")
+        seconds["cache"] = run_stage("cache", cache_command(repo_id, data, cache, args.backbone_image_size), args.output / "cache.log")
         data, repo_id = cache, f"{repo_id}_image_features"
     seconds["train"] = run_stage(
         "train", train_command("chronos", flags, repo_id, data, train, args.steps, args.batch_size),

@@ -15,6 +15,7 @@ from lerobot.envs.configs import AlohaEnv, EnvConfig
 from lerobot_chronos.pipeline import (
     GLIBC_KEEP_FREED_BLOCKS,
     MAZE_TASK,
+    cache_command,
     episode_length,
     eval_command,
     record_command,
@@ -46,6 +47,27 @@ def test_eval_command_selects_the_task_env(task, cameras, config_class, image_si
     if image_size:
         assert (env.observation_height, env.observation_width) == image_size
     assert env.gym_kwargs["max_episode_steps"] == episode_length(task)
+
+
+@pytest.mark.parametrize("image_size", [None, (120, 160)])
+def test_cache_command_is_parsed_by_the_cache_tool_with_its_input_size(image_size, monkeypatch, tmp_path):
+    """The cache's command line reaches build_feature_cache with a random initialisation and the policy's default
+    backbone input size, or the one asked for."""
+    from lerobot_chronos import feature_cache
+    from lerobot_chronos.configuration_chronos import ChronosConfig
+
+    built = {}
+
+    def build(repo_id, root, output_root, **kwargs):
+        built.update(kwargs, repo_id=repo_id, output_root=output_root)
+        raise ValueError("stop here")  # the tool reports it and exits 1, before it would print a manifest
+
+    monkeypatch.setattr(feature_cache, "build_feature_cache", build)
+    command = cache_command("local/test", tmp_path / "data", tmp_path / "cache", image_size)
+    assert feature_cache.main(command[1:]) == 1
+    assert built["repo_id"] == "local/test" and built["output_root"] == tmp_path / "cache"
+    assert built["pretrained_backbone_weights"] is None
+    assert built["backbone_image_size"] == (image_size or tuple(ChronosConfig().backbone_image_size))
 
 
 @pytest.mark.parametrize("task", ["transfer_cube", MAZE_TASK])
