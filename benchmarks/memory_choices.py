@@ -95,14 +95,18 @@ def maze_chosen(scenes: list[int | None]) -> list[str]:
 class ChoiceReader(NamedTuple):
     scene: str  # the env's method that returns what a choice is read from, at this step
     chosen: Callable[[list], list[str]]  # one episode's scenes (after the reset and after every step) -> its choices
+    ends_on_wrong_choice: bool = False  # the env terminates an episode at a wrong choice (the maze: a wrong arm)
 
 
 CHOICES = {
     "put_back": ChoiceReader("object_poses", put_back_chosen),
     "put_back_long": ChoiceReader("object_poses", put_back_chosen),
     "swap": ChoiceReader("object_poses", swap_chosen),
-    "hidden_goal_maze": ChoiceReader("current_arm", maze_chosen),
+    "hidden_goal_maze": ChoiceReader("current_arm", maze_chosen, ends_on_wrong_choice=True),
 }
+# The choice of an episode that ended before its step limit without success, on an env that ends episodes at a
+# wrong choice, where the scene of the step that ended it cannot be read (a vector env's autoreset replaced it).
+UNSEEN_WRONG_CHOICE = "a wrong one, at the step that ended the episode"
 
 
 SUCCESS, RIGHT_NOT_COMPLETED, WRONG, NO_CHOICE = OUTCOMES = (

@@ -42,8 +42,9 @@ HEADLINE = [
     ("camera", "swap", "Chronos", ["swap_chronos-k1-h100-top_4000steps"]),
     ("camera", "swap", "Chronos (6-frame window)", ["swap_chronos-k1-h100-window6x50-top_4000steps"]),
     ("camera", "swap", "Chronos without history", ["swap_chronos-k1-h100-markovian-top_4000steps"]),
-    ("camera", "hidden_goal_maze", "Chronos", ["hidden_goal_maze_chronos-k1-h100-top_4000steps"]),
-    ("camera", "hidden_goal_maze", "Chronos (backbone 120x120)", ["hidden_goal_maze_chronos-k1-h100-top-img120x120_4000steps"]),
+    ("camera", "hidden_goal_maze", "Chronos (backbone 120x120)", ["hidden_goal_maze_chronos-k1-h100-top-img120x120_10000steps"]),
+    ("camera", "hidden_goal_maze", "Chronos without history (120x120)",
+     ["hidden_goal_maze_chronos-k1-h100-markovian-top-img120x120_10000steps"]),
 ]
 COLOURS = {"Chronos": "tab:blue", "ACT": "tab:orange", "Diffusion": "tab:green"}
 

@@ -49,7 +49,7 @@ from lerobot.utils.import_utils import register_third_party_plugins
 from lerobot.utils.random_utils import set_seed
 from lerobot.utils.utils import init_logging
 
-from benchmarks.memory_choices import CHOICES, outcome
+from benchmarks.memory_choices import CHOICES, UNSEEN_WRONG_CHOICE, outcome
 from benchmarks.rollouts import TASKS
 from lerobot_chronos.parallel_eval import check_blocks, flag_values, run_blocks
 from lerobot_chronos.sim.hidden_goal_maze.env import GOAL_NAMES
@@ -103,11 +103,13 @@ class ChoiceRecorder:
         self.task, self.seeds = task, seeds
         self.scenes: list[list] | None = None
         self.targets: list[str] = []
+        self.step_limit: int | None = None  # the episodes' step limit, as ``rollout`` reads it
 
     def __call__(self, env) -> None:
         scenes = env.call(CHOICES[self.task].scene)  # one per sub-env, synchronous or not
         if self.scenes is None:  # just reset with self.seeds
             self.scenes = [[] for _ in scenes]
+            self.step_limit = env.call("_max_episode_steps")[0]
             self.targets = ([GOAL_NAMES[arm] for arm in env.get_attr("goal_arm")] if self.task == MAZE_TASK
                             else [TASKS[self.task].remembered(None, seed) for seed in self.seeds])
         for episode, scene in zip(self.scenes, scenes, strict=True):
@@ -117,8 +119,14 @@ class ChoiceRecorder:
         """The choice of batch row ``row``, whose episode ended at step ``last_step``, read from its scenes up to
         just before that step. The scene after it is not the episode's: LeRobot's synchronous vector envs reset a
         sub-env in the step that ends its episode (``AutoresetMode.SAME_STEP``), so it shows the next episode's
-        start; the one step before the end is as close to the end as the env lets the recorder read."""
-        target, chosen = self.targets[row], CHOICES[self.task].chosen(self.scenes[row][: last_step + 1])
+        start; the one step before the end is as close to the end as the env lets the recorder read. On an env that
+        ends episodes at a wrong choice (the maze's wrong arm), an episode that ended before the step limit without
+        success made a wrong one in that unread step (``UNSEEN_WRONG_CHOICE``); one that makes it exactly at the
+        step limit is not told apart from one that ran out of steps."""
+        reader, target = CHOICES[self.task], self.targets[row]
+        chosen = reader.chosen(self.scenes[row][: last_step + 1])
+        if reader.ends_on_wrong_choice and last_step + 1 < self.step_limit and not success:
+            chosen = [*chosen, UNSEEN_WRONG_CHOICE]
         return {"must_choose": target, "chose": chosen, "choice": outcome(success, target, chosen)}
 
 

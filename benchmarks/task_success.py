@@ -271,6 +271,10 @@ as it comes.
         if trained_steps(train_dir) != steps:
             raise SystemExit(f"--eval-bridge-steps evaluates the finished {steps}-step run in {train_dir}; train it first.")
     elif resume:  # the interrupted run goes on at its own --steps: one learning-rate schedule
+        earlier = RESULTS / f"{task}_{name}_{steps}steps.json"
+        if trained_steps(train_dir) == steps and earlier.exists():  # evaluated again: its training as its row has it
+            trained = json.loads(earlier.read_text())
+            resumed_from, earlier_seconds = trained["resumed_from_step"], trained["seconds"]["train"]
         started_with = json.loads((last_checkpoint(train_dir) / "pretrained_model" / "train_config.json").read_text())["steps"]
         if not clock.path.exists():
             raise SystemExit(f"{train_dir} has no {clock.path.name}: only a run started by this command can be resumed.")
@@ -372,7 +376,7 @@ as it comes.
         "success_percent": final["success_percent"],
         **{k: final[k] for k in ("mean_abs_jerk", "chunk_jump", "choices") if k in final},
         "seconds": {"record": record_seconds, "cache": cache_seconds,
-                    "train": round(earlier_seconds) if extend else final["train_seconds"],
+                    "train": round(earlier_seconds) if extend or resumed_from else final["train_seconds"],
                     "eval": final["eval_seconds"]},
         "machine": machine(),
     }

@@ -529,6 +529,35 @@ def test_a_finished_curve_run_resumed_without_curve_takes_its_final_point_as_the
     assert row["success_percent"] == 30.0 and row["seconds"]["train"] == 60 and row["seconds"]["eval"] == 7
 
 
+def test_an_extended_run_evaluated_again_with_resume_keeps_the_training_its_row_records(tmp_path, monkeypatch):
+    """A 10-step ACT run trained on from step 5 with --extend (its clock covers only the first 5 steps): evaluated
+    again with --resume, it trains nothing and its new row keeps the extension's training seconds and step."""
+    from benchmarks import task_success
+
+    work, results = tmp_path / "work", tmp_path / "results"
+    (work / "data_transfer_cube_50" / "meta").mkdir(parents=True)
+    (work / "data_transfer_cube_50" / "meta" / "info.json").write_text("{}")
+    train_dir = work / "train_transfer_cube_act"
+    for step, saved_at in [(5, 130.0), (10, 400.0)]:
+        _checkpoint(train_dir, step, saved_at)
+    (train_dir / "checkpoints" / "last").symlink_to("000010")
+    (train_dir / "checkpoints" / "000010" / "pretrained_model").mkdir()
+    (train_dir / "checkpoints" / "000010" / "pretrained_model" / "train_config.json").write_text(json.dumps({"steps": 10}))
+    (work / "train_transfer_cube_act_segments.json").write_text(json.dumps([100.0]))
+    results.mkdir()
+    (results / "transfer_cube_act_10steps.json").write_text(json.dumps(
+        {"resumed_from_step": 5, "success_percent": 10.0, "seconds": {"train": 321, "eval": 9}}))
+    stages = []
+    monkeypatch.setattr(task_success, "RESULTS", results)
+    monkeypatch.setattr(task_success, "success_rate", lambda out: 40.0)
+    monkeypatch.setattr(task_success, "run_stage", lambda stage, command, log: stages.append(stage) or 5.0)
+    task_success.main(["--task", "transfer_cube", "--policy", "act", "--steps", "10", "--resume", "--work", str(work)])
+    assert stages == ["eval"]
+    row = json.loads((results / "transfer_cube_act_10steps.json").read_text())
+    assert row["success_percent"] == 40.0 and row["resumed_from_step"] == 5
+    assert row["seconds"]["train"] == 321 and row["seconds"]["eval"] == 5
+
+
 def test_task_success_refuses_bridge_steps_without_a_bridge(capsys):
     from benchmarks import task_success
 

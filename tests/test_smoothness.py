@@ -157,6 +157,45 @@ def test_a_choice_is_read_from_its_own_episode_not_from_the_scene_the_autoreset_
     assert recorder.of_episode(0, last_step, False)["choice"] == "no choice made"
 
 
+def test_a_maze_episode_ended_by_a_wrong_arm_is_a_wrong_choice_though_the_autoreset_hides_that_arm():
+    """The maze ends an episode in the step the ball enters a wrong arm, and the autoreset replaces that step's
+    scene with the next episode's start: no recorded scene shows the arm. Pushed straight up into the up arm
+    (seed 5's goal is right), the episode still reads as a wrong choice, from the recorder and through the rollout
+    dict that ``smoothness_from_rollout`` reads; a run out of steps without an arm is no choice."""
+    import gymnasium as gym
+    import numpy as np
+
+    from benchmarks.memory_choices import UNSEEN_WRONG_CHOICE
+    from benchmarks.smoothness import ChoiceRecorder
+    from lerobot_chronos.sim.env_configs import HIDDEN_GOAL_MAZE_GYM_ID
+
+    env = gym.vector.SyncVectorEnv([lambda: gym.make(HIDDEN_GOAL_MAZE_GYM_ID)],
+                                   autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+    recorder = ChoiceRecorder("hidden_goal_maze", [5])
+    env.reset(seed=[5])
+    recorder(env)
+    assert recorder.targets == ["right"] and recorder.step_limit == 250
+    for last_step in range(250):
+        _, _, terminated, truncated, _ = env.step(np.array([[0.0, 1.0]], dtype=np.float32))
+        recorder(env)
+        if terminated[0] or truncated[0]:
+            break
+    env.close()
+    assert terminated[0] and last_step + 1 < 250
+    assert set(recorder.scenes[0]) == {None}  # the up arm was entered in the step whose scene the reset replaced
+    assert recorder.of_episode(0, last_step, False) == {"must_choose": "right", "chose": [UNSEEN_WRONG_CHOICE],
+                                                        "choice": "wrong choice"}
+    n = last_step + 1
+    done = torch.tensor([[False] * last_step + [True]])
+    data = {ACTION: torch.zeros(1, n, 2), "done": done, "success": torch.zeros(1, n, dtype=torch.bool),
+            "reward": torch.zeros(1, n)}
+    episode, = smoothness_from_rollout(data, ChunkRecorder(), torch.zeros(2, dtype=F64), torch.ones(2, dtype=F64),
+                                       recorder)
+    assert episode["steps"] == n and episode["choice"] == "wrong choice"
+    recorder.scenes[0] += [None] * (250 - len(recorder.scenes[0]))
+    assert recorder.of_episode(0, 249, False)["choice"] == "no choice made"  # ran out of steps outside the arms
+
+
 def test_smoothness_blocks_merge_in_seed_order_with_their_choices():
     """benchmarks.smoothness's blocks: merged in seed order whatever order they finish, numbered again, the choice
     lines counted over all of them; blocks of two checkpoints or sharing a seed are refused; --workers/--block are
