@@ -501,22 +501,29 @@ def test_an_interrupted_evaluation_in_blocks_keeps_its_finished_blocks_and_one_p
         assert kept[-1] is expected
 
 
-def test_a_finished_curve_run_resumed_without_curve_takes_its_final_point_as_the_row(tmp_path, monkeypatch):
-    """A 10-step ACT curve run stopped after its first point (the latest checkpoint, step 10): --resume without
-    --curve trains nothing, evaluates nothing, and writes the row with that point's success and seconds."""
-    from benchmarks import task_success
-
+def _finished_act_run(tmp_path: Path, checkpoints_saved_at: list[tuple[int, float]]) -> tuple[Path, Path]:
+    """A finished 10-step ACT run of transfer_cube in a work folder (its data, checkpoints saved at the given times,
+    ``last`` at step 10 with its train config, a clock started at t=100) and an empty results folder."""
     work, results = tmp_path / "work", tmp_path / "results"
     (work / "data_transfer_cube_50" / "meta").mkdir(parents=True)
     (work / "data_transfer_cube_50" / "meta" / "info.json").write_text("{}")
     train_dir = work / "train_transfer_cube_act"
-    for step, saved_at in [(5, 130.0), (10, 160.0)]:
+    for step, saved_at in checkpoints_saved_at:
         _checkpoint(train_dir, step, saved_at)
     (train_dir / "checkpoints" / "last").symlink_to("000010")
     (train_dir / "checkpoints" / "000010" / "pretrained_model").mkdir()
     (train_dir / "checkpoints" / "000010" / "pretrained_model" / "train_config.json").write_text(json.dumps({"steps": 10}))
     (work / "train_transfer_cube_act_segments.json").write_text(json.dumps([100.0]))
     results.mkdir()
+    return work, results
+
+
+def test_a_finished_curve_run_resumed_without_curve_takes_its_final_point_as_the_row(tmp_path, monkeypatch):
+    """A 10-step ACT curve run stopped after its first point (the latest checkpoint, step 10): --resume without
+    --curve trains nothing, evaluates nothing, and writes the row with that point's success and seconds."""
+    from benchmarks import task_success
+
+    work, results = _finished_act_run(tmp_path, [(5, 130.0), (10, 160.0)])
     (results / "curve_transfer_cube_act_10steps.json").write_text(json.dumps(
         {"points": [{"step": 10, "train_seconds": 60, "success_percent": 30.0, "eval_seconds": 7}]}))
     stages = []
@@ -534,17 +541,7 @@ def test_an_extended_run_evaluated_again_with_resume_keeps_the_training_its_row_
     again with --resume, it trains nothing and its new row keeps the extension's training seconds and step."""
     from benchmarks import task_success
 
-    work, results = tmp_path / "work", tmp_path / "results"
-    (work / "data_transfer_cube_50" / "meta").mkdir(parents=True)
-    (work / "data_transfer_cube_50" / "meta" / "info.json").write_text("{}")
-    train_dir = work / "train_transfer_cube_act"
-    for step, saved_at in [(5, 130.0), (10, 400.0)]:
-        _checkpoint(train_dir, step, saved_at)
-    (train_dir / "checkpoints" / "last").symlink_to("000010")
-    (train_dir / "checkpoints" / "000010" / "pretrained_model").mkdir()
-    (train_dir / "checkpoints" / "000010" / "pretrained_model" / "train_config.json").write_text(json.dumps({"steps": 10}))
-    (work / "train_transfer_cube_act_segments.json").write_text(json.dumps([100.0]))
-    results.mkdir()
+    work, results = _finished_act_run(tmp_path, [(5, 130.0), (10, 400.0)])
     (results / "transfer_cube_act_10steps.json").write_text(json.dumps(
         {"resumed_from_step": 5, "success_percent": 10.0, "seconds": {"train": 321, "eval": 9}}))
     stages = []
