@@ -1,8 +1,10 @@
-"""Success against optimizer steps and against training wall time, every policy of one task on one figure, from
-the curve files that ``task_success --save-every N --curve`` writes (one point per evaluated checkpoint, with its
-95% Wilson interval as the error bar).
+"""Success against optimizer steps and against training wall time, every policy of one task and one kind of input
+on one figure, from the curve files that ``task_success --save-every N --curve`` writes (one point per evaluated
+checkpoint, with its 95% Wilson interval as the error bar). State-only curves by default; ``--camera`` plots the
+curves trained from the camera instead (rows ``<policy>-top...``).
 
     .venv/bin/python -m benchmarks.learning_curve --task transfer_cube --out outputs/benchmarks/curve_transfer_cube.png
+    .venv/bin/python -m benchmarks.learning_curve --task transfer_cube --camera --out outputs/benchmarks/curve_top.png
 
 Needs matplotlib (the ``bench`` extra).
 """
@@ -21,9 +23,16 @@ import matplotlib.pyplot as plt  # noqa: E402
 RESULTS = Path(__file__).parent / "results"
 
 
-def load_curves(task: str, results: Path = RESULTS) -> list[dict]:
-    """Every curve file of ``task``: its policy, schedule, batch, and points sorted by step."""
+def from_camera(curve: dict) -> bool:
+    """Whether the curve's policy saw a camera (its observations name an image key) rather than object poses."""
+    return "observation.images" in curve["observations"]
+
+
+def load_curves(task: str, results: Path = RESULTS, camera: bool = False) -> list[dict]:
+    """Every curve file of ``task`` from the camera (``camera``) or from the state: its policy, schedule, batch,
+    and points sorted by step."""
     curves = [json.loads(p.read_text()) for p in sorted(results.glob(f"curve_{task}_*steps.json"))]
+    curves = [curve for curve in curves if from_camera(curve) == camera]
     for curve in curves:
         curve["points"] = sorted(curve["points"], key=lambda p: p["step"])
     return curves
@@ -67,10 +76,11 @@ def plot(curves: list[dict], out: Path) -> None:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", required=True)
+    parser.add_argument("--camera", action="store_true", help="the curves trained from the camera, not the state")
     parser.add_argument("--results", type=Path, default=RESULTS, help="where the curve files are")
     parser.add_argument("--out", type=Path, required=True, help="the PNG to write")
     args = parser.parse_args(argv)
-    plot(load_curves(args.task, args.results), args.out)
+    plot(load_curves(args.task, args.results, args.camera), args.out)
     print(args.out)
 
 

@@ -719,19 +719,25 @@ def test_learning_curve_plots_every_policy_of_the_task(tmp_path):
     pytest.importorskip("matplotlib")
     from benchmarks import learning_curve
 
-    for policy, batch in [("act", "8 frames"), ("chronos", "2 episodes")]:
+    state, camera = "observation.state + observation.environment_state", "observation.images.top + observation.state"
+    for policy, batch, observations in [("act", "8 frames", state), ("chronos", "2 episodes", state),
+                                        ("chronos-top-fast", "2 episodes", camera)]:
         points = [{"step": step, "train_seconds": 600 * step, "success_percent": 10.0 * step, "eval_seconds": 60}
                   for step in (4, 2)]
-        curve = {"task": "transfer_cube", "policy": policy, "batch_size": batch, "train_steps": 4,
-                 "eval_episodes": 50, "machine": "test", "points": points}
+        curve = {"task": "transfer_cube", "policy": policy, "observations": observations, "batch_size": batch,
+                 "train_steps": 4, "eval_episodes": 50, "machine": "test", "points": points}
         (tmp_path / f"curve_transfer_cube_{policy}_4steps.json").write_text(json.dumps(curve))
     curves = learning_curve.load_curves("transfer_cube", tmp_path)
     assert [c["policy"] for c in curves] == ["act", "chronos"] and [p["step"] for p in curves[0]["points"]] == [2, 4]
+    assert [c["policy"] for c in learning_curve.load_curves("transfer_cube", tmp_path, camera=True)] == [
+        "chronos-top-fast"]
     assert learning_curve.curve_label(curves[1]) == "chronos (2 episodes per step, 4-step schedule)"
     curves[0]["train_steps"] = 10  # a run interrupted after step 4 of 10
     assert learning_curve.curve_label(curves[0]) == "act (8 frames per step, 10-step schedule, evaluated to step 4)"
     out = tmp_path / "curve.png"
     learning_curve.main(["--task", "transfer_cube", "--results", str(tmp_path), "--out", str(out)])
+    assert out.read_bytes().startswith(b"\x89PNG")
+    learning_curve.main(["--task", "transfer_cube", "--camera", "--results", str(tmp_path), "--out", str(out)])
     assert out.read_bytes().startswith(b"\x89PNG")
     with pytest.raises(SystemExit, match="No curve files"):
         learning_curve.main(["--task", "insertion", "--results", str(tmp_path), "--out", str(out)])
